@@ -1,0 +1,1 @@
+"""Axiomatic matchers (descriptor functional maps, ZoomOut, nearest neighbour) on numpy arrays."""

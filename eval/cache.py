@@ -1,0 +1,61 @@
+"""On-disk cache of per-shape computations, keyed by mesh content; corrupt or stale files are recomputed."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import warnings
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .io import atomic_save_npz
+
+# Bump when a cached computation changes meaning, so old files are ignored rather than reused.
+CACHE_VERSION = 1
+
+
+def cache_root() -> Path:
+    return Path(os.environ.get("SNK_BENCH_CACHE", Path.home() / ".cache" / "snk-bench"))
+
+
+def content_key(*arrays: np.ndarray, extra: str = "") -> str:
+    h = hashlib.sha1()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(extra.encode())
+    return h.hexdigest()[:20]
+
+
+def cached(kind: str, key: str, compute: Callable[[], dict], expect: dict | None = None) -> tuple[dict, dict]:
+    """Arrays for (kind, key), computed once and stored; returns (arrays, meta).
+
+    `meta` holds the seconds the computation took when it ran, so a cache hit can still report the
+    true preprocessing cost. `expect` maps array names to shapes that a valid file must have.
+    """
+    path = cache_root() / kind / f"{key}.npz"
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files if k != "__meta__"}
+                meta = json.loads(str(z["__meta__"]))
+            if meta.get("version") != CACHE_VERSION or meta.get("key") != key:
+                raise ValueError("stale cache version")
+            for name, shape in (expect or {}).items():
+                if arrays[name].shape != tuple(shape):
+                    raise ValueError(f"{name} has shape {arrays[name].shape}, expected {tuple(shape)}")
+            if any(a.dtype.kind == "f" and not np.isfinite(a).all() for a in arrays.values()):
+                raise ValueError("non-finite values")
+            return arrays, meta
+        except Exception as exc:
+            warnings.warn(f"cache file {path} is unusable ({exc}); recomputing")
+    t0 = time.perf_counter()
+    arrays = compute()
+    meta = {"version": CACHE_VERSION, "key": key, "seconds": time.perf_counter() - t0}
+    atomic_save_npz(path, __meta__=np.array(json.dumps(meta)), **arrays)
+    return arrays, meta

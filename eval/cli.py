@@ -1,0 +1,182 @@
+"""`snk-bench`: run methods on benchmarks, list datasets, build reports and plots, prepare data."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from . import datasets as ds
+from .io import DataError
+from .shapes import GEODESIC_SOLVERS
+
+DATA_ROOT = click.option("--data-root", type=click.Path(file_okay=False), default=None,
+                         help="Benchmark data root (default: $SNK_BENCH_DATA).")
+OUT = click.option("--out", type=click.Path(file_okay=False), default=None,
+                   help="Results folder (default: $SNK_BENCH_RESULTS or ./snk-results).")
+
+
+def parse_sets(values: tuple[str, ...]) -> dict:
+    from .matchers import parse_value
+
+    sets = {}
+    for item in values:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise click.BadParameter(f"expected key=value, got {item!r}", param_hint="--set")
+        sets[key.strip()] = parse_value(value.strip())
+    return sets
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def main():
+    """Evaluation and leaderboard harness for non-rigid shape matching (SNK and axiomatic baselines)."""
+
+
+@main.command()
+@click.option("--dataset", "-d", default="synthetic", show_default=True,
+              help="faust, scape, smal, shrec19 (rebuilt copy), shrec19-original, synthetic (built in).")
+@click.option("--method", "-m", default="zoomout", show_default=True, help="A registered method (see `snk-bench methods`).")
+@click.option("--pairs", "n_pairs", type=int, default=None, help="Evaluate a deterministic spread sample of N pairs.")
+@click.option("--pair", default=None, help="Evaluate one pair, named as the protocol lists it: A,B.")
+@click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Pairs run in parallel (joblib processes).")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a method option (repeatable).")
+@click.option("--geodesic", type=click.Choice(GEODESIC_SOLVERS), default="heat", show_default=True,
+              help="Geodesic solver for the error metric.")
+@click.option("--split", default="test", show_default=True, help="Protocol split (test, or train for tuning).")
+@click.option("--retry-failed", is_flag=True, help="Recompute pairs stored as failed.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON summary object as the last line.")
+@click.option("--no-plot", is_flag=True, help="Do not write the error-curve figure after the run.")
+@DATA_ROOT
+@OUT
+def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot, data_root, out):
+    """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
+    from reports.plots import plot_curves
+    from reports.tables import run_label
+
+    from .runner import execute, plan_run
+    from .store import results_root
+
+    try:
+        plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, out, data_root, geodesic, split)
+    except (DataError, KeyError) as exc:
+        raise click.ClickException(str(exc).strip('"'))
+    for note in plan.notes:
+        click.echo(f"note: {note}", err=True)
+    summary = execute(plan, jobs=jobs, retry_failed=retry_failed)
+    summary["label"] = run_label(plan.spec)
+    _print_summary(summary)
+    if not no_plot and summary["pairs_ok"]:
+        paths = plot_curves(results_root(out), results_root(out) / "plots", [plan.entry["name"]])
+        click.echo(f"curves: {', '.join(str(p) for p in paths if p.suffix == '.png')}")
+    if as_json:
+        keys = ("dataset", "rebuilt", "method", "label", "run", "align", "geodesic", "pairs_selected", "pairs_total",
+                "pairs_ok", "pairs_failed", "mean_error_x100", "median_error_x100", "auc", "mean_error_flip_x100",
+                "ci95", "seconds_per_pair", "preprocess_s_per_pair", "match_s_per_pair", "results")
+        click.echo(json.dumps({k: summary.get(k) for k in keys}))
+    if summary["pairs_ok"] == 0 and summary["pairs_failed"]:
+        sys.exit(1)
+
+
+def _print_summary(s: dict) -> None:
+    def f(v, d=2):
+        return "-" if v is None else f"{v:.{d}f}"
+
+    ci = f" [{f(s['ci95'][0])}, {f(s['ci95'][1])}]" if s.get("ci95") else ""
+    name = s["dataset"] + (" (rebuilt)" if s["rebuilt"] and "rebuilt" not in s["dataset"] else "")
+    header = f"{'dataset':<22} {'method':<24} {'pairs':>9} {'failed':>6} {'mean x100':>16} {'median':>7} {'AUC':>6} {'flip':>6} {'s/pair':>7}"
+    click.echo(header)
+    click.echo(f"{name:<22} {s['label']:<24} {s['pairs_ok']:>4}/{s['pairs_selected']:<4} {s['pairs_failed']:>6} "
+               f"{f(s['mean_error_x100']) + ci:>16} {f(s['median_error_x100']):>7} {f(s['auc'], 3):>6} "
+               f"{f(s['mean_error_flip_x100']):>6} {f(s['seconds_per_pair']):>7}")
+    click.echo(f"results: {s['results']} (geodesics: {s['geodesic']}, align: {s['align']}, "
+               f"{s['pairs_total']} pairs in the protocol)")
+
+
+@main.command()
+@click.option("--check", is_flag=True, help="Also read every mesh and ground-truth file (slower).")
+@DATA_ROOT
+def datasets(check, data_root):
+    """List the datasets under the data root: shapes, pairs, and every problem found."""
+    from .health import dataset_report
+
+    root = ds.data_root(data_root)
+    click.echo(f"data root: {root or '(none: pass --data-root or set SNK_BENCH_DATA)'}; "
+               f"prepared copies: {ds.prepared_root()}")
+    for line in dataset_report(root, check):
+        click.echo(line)
+
+
+@main.command()
+def methods():
+    """List the registered methods and their options."""
+    from .matchers import available
+
+    for name, m in sorted(available().items()):
+        click.echo(f"{name}: {m['description']}")
+        click.echo("    " + ", ".join(f"{k}={v}" for k, v in m["defaults"].items()))
+
+
+@main.command()
+@click.option("--format", "fmt", type=click.Choice(["md", "tex", "csv", "json"]), default="md", show_default=True)
+@click.option("--output", "-o", type=click.Path(dir_okay=False), default=None, help="Write to a file instead of stdout.")
+@click.option("--no-quoted", is_flag=True, help="Leave out the papers' quoted numbers.")
+@OUT
+def report(fmt, output, no_quoted, out):
+    """Leaderboard from stored rows only: methods x datasets, with quoted published rows marked as quoted."""
+    from reports.tables import render
+
+    from .store import results_root
+
+    text = render(results_root(out), fmt, with_quoted=not no_quoted)
+    if output:
+        Path(output).write_text(text)
+        click.echo(f"wrote {output}")
+    else:
+        click.echo(text)
+
+
+@main.command()
+@click.option("--dataset", "-d", "dsets", multiple=True, help="Only these datasets (default: all stored).")
+@click.option("--dest", type=click.Path(file_okay=False), default=None, help="Folder for the figures (default: <out>/plots).")
+@click.option("--t-max", type=float, default=0.25, show_default=True, help="Right end of the error axis.")
+@OUT
+def plot(dsets, dest, t_max, out):
+    """Cumulative error curves (PNG and PDF), one figure per dataset with every stored run on it."""
+    from reports.plots import plot_curves
+
+    from .store import results_root
+
+    root = results_root(out)
+    paths = plot_curves(root, Path(dest) if dest else root / "plots", list(dsets) or None, t_max)
+    if not paths:
+        raise click.ClickException(f"no stored results under {root}")
+    for p in paths:
+        click.echo(str(p))
+
+
+@main.command()
+@click.argument("dataset", type=click.Choice(["shrec19"], case_sensitive=False))
+@click.option("--dest", type=click.Path(file_okay=False), default=None,
+              help="Output folder (default: $SNK_BENCH_PREPARED/SHREC19_r_rebuilt, $SNK_BENCH_PREPARED defaulting to <cache>/prepared).")
+@click.option("--target-verts", type=int, default=5000, show_default=True)
+@click.option("--jobs", "-j", type=int, default=1, show_default=True)
+@DATA_ROOT
+def prepare(dataset, dest, target_verts, jobs, data_root):
+    """Rebuild a remeshed copy of SHREC'19 (about 5k vertices a shape) with its ground truth carried over."""
+    from .shrec import prepare_shrec19
+
+    root = ds.data_root(data_root)
+    if root is None:
+        raise click.ClickException("no data root: pass --data-root or set SNK_BENCH_DATA")
+    try:
+        path = prepare_shrec19(root, Path(dest) if dest else None, target_verts, jobs)
+    except DataError as exc:
+        raise click.ClickException(str(exc))
+    click.echo(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,76 @@
+"""The matcher interface, the one seam between the harness and every method.
+
+A matcher is a function `match(shape1, shape2, cfg) -> dict` registered under a name with its default
+configuration. It gets two `eval.shapes.Shape` objects (shape 1 = target, shape 2 = source) and returns
+at least `p2p_21` (vertex of shape 1 for every vertex of shape 2); optional keys: `C12` (functional map),
+`arrays` (named numpy arrays worth storing, such as a deformed shape) and `info` (JSON-able extras
+such as loss curves or timings).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from typing import Callable
+
+MATCHERS: dict[str, dict] = {}
+# Modules that register matchers when imported; SNK registers itself from snk.matcher.
+PROVIDERS = ("baselines.matchers", "snk.matcher")
+
+
+def register(name: str, defaults: dict, description: str = "") -> Callable:
+    def deco(fn: Callable) -> Callable:
+        MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description}
+        return fn
+    return deco
+
+
+def _load_providers() -> None:
+    for mod in PROVIDERS:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:  # a provider exists but lacks a dependency: say so
+                raise
+
+
+def available() -> dict[str, dict]:
+    _load_providers()
+    return MATCHERS
+
+
+def get_matcher(name: str) -> dict:
+    matchers = available()
+    if name not in matchers:
+        raise KeyError(f"unknown method {name!r}; known: {', '.join(sorted(matchers))}")
+    return matchers[name]
+
+
+def parse_value(text: str):
+    """`--set` values: JSON where it parses (numbers, true/false, lists), else the plain string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def resolve_config(name: str, sets: dict | None = None) -> dict:
+    """The method's defaults overridden by `--set key=value` pairs; unknown keys are an error."""
+    defaults = get_matcher(name)["defaults"]
+    cfg = dict(defaults)
+    for key, value in (sets or {}).items():
+        if key not in defaults:
+            raise KeyError(f"method {name!r} has no option {key!r}; options: {', '.join(sorted(defaults))}")
+        cfg[key] = value
+    return cfg
+
+
+def run_matcher(name: str, shape1, shape2, cfg: dict) -> dict:
+    out = get_matcher(name)["fn"](shape1, shape2, cfg)
+    p2p = out.get("p2p_21")
+    if p2p is None or len(p2p) != shape2.n:
+        raise RuntimeError(f"method {name!r} returned a point map of length {None if p2p is None else len(p2p)}, "
+                           f"expected one entry per source vertex ({shape2.n})")
+    if p2p.min() < 0 or p2p.max() >= shape1.n:
+        raise RuntimeError(f"method {name!r} returned vertex indices outside the target ({shape1.n} vertices)")
+    return out

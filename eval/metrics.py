@@ -1,0 +1,78 @@
+"""Princeton-protocol geodesic errors, cumulative curves, AUC and run summaries (protocol.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+PRINCETON_T = np.linspace(0.0, 0.25, 101)  # cumulative curve, Princeton style
+DFM_T = np.linspace(0.0, 0.10, 40)  # deep-functional-map style; AUC is taken on this one
+
+
+def pair_errors(p2p_21: np.ndarray, idx1: np.ndarray, idx2: np.ndarray,
+                sources: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Per-point errors e_t = D_1[idx1[t], p2p_21[idx2[t]]], with D_1 already divided by sqrt(area(1)).
+
+    `rows[i]` holds the distances from vertex `sources[i]` of shape 1 (sorted).
+    """
+    r = np.searchsorted(sources, idx1)
+    if np.any(r >= len(sources)) or np.any(sources[np.minimum(r, len(sources) - 1)] != idx1):
+        raise ValueError("geodesic rows do not cover every ground-truth point of the target")
+    return rows[r, p2p_21[idx2]].astype(np.float64)
+
+
+def curve(errors: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+    """Fraction of points with error <= t, for each threshold t."""
+    e = np.sort(np.asarray(errors))
+    return np.searchsorted(e, thresholds, side="right") / max(len(e), 1)
+
+
+def auc(errors: np.ndarray, thresholds: np.ndarray = DFM_T) -> float:
+    """Area under the cumulative curve with the threshold axis rescaled to [0, 1]."""
+    c = curve(errors, thresholds)
+    return float(np.trapezoid(c, thresholds) / (thresholds[-1] - thresholds[0]))
+
+
+def pair_summary(errors: np.ndarray, errors_sym: np.ndarray | None = None) -> dict:
+    out = {
+        "n_points": int(len(errors)),
+        "mean_error_x100": float(100 * errors.mean()),
+        "median_error_x100": float(100 * np.median(errors)),
+        "auc": auc(errors),
+    }
+    if errors_sym is not None:
+        out["mean_error_flip_x100"] = float(100 * min(errors.mean(), errors_sym.mean()))
+    return out
+
+
+def bootstrap_ci(pair_means: np.ndarray, weights: np.ndarray, n_boot: int = 2000, seed: int = 0) -> list[float]:
+    """95 % interval of the point-weighted mean (x100 as given) over pairs resampled with replacement."""
+    pair_means, weights = np.asarray(pair_means, float), np.asarray(weights, float)
+    if len(pair_means) < 2:
+        return [float("nan"), float("nan")]
+    rng = np.random.default_rng(seed)
+    pick = rng.integers(0, len(pair_means), size=(n_boot, len(pair_means)))
+    w = weights[pick]
+    stats = (pair_means[pick] * w).sum(1) / w.sum(1)
+    return [float(np.percentile(stats, 2.5)), float(np.percentile(stats, 97.5))]
+
+
+def run_summary(errors_per_pair: list[np.ndarray], flip_means: list[float] | None = None,
+                sampled: bool = False) -> dict:
+    """Figures over all points of all pairs: mean x100, median, AUC, curves; a CI when pairs are a sample."""
+    if not errors_per_pair:
+        return {"pairs": 0}
+    allerr = np.concatenate(errors_per_pair)
+    means = np.array([100 * e.mean() for e in errors_per_pair])
+    counts = np.array([len(e) for e in errors_per_pair])
+    out = {
+        "pairs": len(errors_per_pair),
+        "mean_error_x100": float(100 * allerr.mean()),
+        "median_error_x100": float(100 * np.median(allerr)),
+        "auc": auc(allerr),
+        "curve_025": curve(allerr, PRINCETON_T).tolist(),
+        "curve_010": curve(allerr, DFM_T).tolist(),
+        "ci95": bootstrap_ci(means, counts) if sampled else None,
+    }
+    if flip_means is not None and all(f is not None for f in flip_means):
+        out["mean_error_flip_x100"] = float(np.average(flip_means, weights=counts))
+    return out

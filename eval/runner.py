@@ -1,0 +1,227 @@
+"""The runner: protocol -> pairs -> matcher -> metric -> stored rows, pairs in parallel through joblib."""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from protocols import get_protocol
+
+from . import datasets as ds
+from . import store
+from .matchers import resolve_config, run_matcher
+from .metrics import pair_errors, pair_summary, run_summary
+
+PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
+
+
+def rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * PAGE / 2**20
+    except OSError:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+class PeakRSS:
+    """Highest resident memory of this process while the block runs (sampled every 5 ms)."""
+
+    def __enter__(self):
+        self.start = self.peak = rss_mb()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+        return self
+
+    def _poll(self):
+        while not self._stop.wait(0.005):
+            self.peak = max(self.peak, rss_mb())
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, rss_mb())
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version()}
+    for pkg in ("snk-bench", "numpy", "scipy", "torch", "potpourri3d", "trimesh"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+@dataclass
+class RunPlan:
+    """Everything a run needs, resolved once in the parent process."""
+
+    entry: dict
+    root: Path | None
+    method: str
+    cfg: dict
+    geodesic: str
+    pairs: list
+    total_pairs: int
+    rdir: Path
+    spec: dict
+    notes: list = field(default_factory=list)
+
+
+def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | None = None,
+             pair: str | None = None, out: Path | None = None, data_root: str | None = None,
+             geodesic: str = "heat", split: str = "test") -> RunPlan:
+    entry = get_protocol(dataset)
+    root = ds.data_root(data_root)
+    cfg = resolve_config(method, sets)
+    all_p, notes = ds.all_pairs(entry, root, split)
+    if pair:
+        a, _, b = pair.partition(",")
+        chosen = [p for p in all_p if (p.a, p.b) == (a, b) or (p.a, p.b) == (b, a)]
+        if not chosen:
+            raise ds.DataError(f"{entry['name']}: pair {pair!r} is not in the {split} pairs of the protocol")
+    elif pairs:
+        chosen = ds.spread_sample(all_p, pairs)
+    else:
+        chosen = all_p
+    spec = {"dataset": entry["name"], "rebuilt": bool(entry.get("rebuilt")), "method": method, "config": cfg,
+            "geodesic": geodesic, "split": split, "pairs_kind": entry["pairs"]["kind"],
+            "ground_truth": entry["ground_truth"]["kind"]}
+    return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
+                   store.run_dir(store.results_root(out), spec), spec, notes)
+
+
+def prepare_shape(entry: dict, root, name: str, geodesic: str) -> float:
+    """Load a target shape and cache its geodesic rows; returns the seconds the geodesics took."""
+    shape = ds.load_shape(entry, root, name)
+    shape.geodesics(ds.eval_sources(entry, root, name), geodesic)
+    return shape.timings["geodesic_s"]
+
+
+def evaluate_pair(plan: RunPlan, pair) -> dict:
+    """Run the matcher on one pair, score it, store the row; a failure is stored as a failed row."""
+    row = {"pair_id": pair.id, "pair": [pair.a, pair.b], "shape1": pair.shape1, "shape2": pair.shape2,
+           "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
+           "config": plan.cfg, "config_hash": store.run_key(plan.spec), "align": plan.cfg.get("align", "n/a"),
+           "geodesic": plan.geodesic, "seed": plan.cfg.get("seed", 0), "versions": versions(),
+           "host": platform.node(), "pid": os.getpid(), "started": time.time()}
+    arrays = {}
+    try:
+        t0 = time.perf_counter()
+        s1 = ds.load_shape(plan.entry, plan.root, pair.shape1)
+        s2 = ds.load_shape(plan.entry, plan.root, pair.shape2)
+        gt = ds.pair_truth(plan.entry, plan.root, pair)
+        load_s = time.perf_counter() - t0
+        seed = int(plan.cfg.get("seed", 0))
+        np.random.seed(seed)
+        try:
+            import torch
+
+            torch.manual_seed(seed)
+        except ImportError:
+            pass
+        with PeakRSS() as mem:
+            t1 = time.perf_counter()
+            out = run_matcher(plan.method, s1, s2, plan.cfg)
+            match_wall = time.perf_counter() - t1
+        info = out.get("info", {})
+        # Spectral operators count as preprocessing at the cost they had when computed, cached or not.
+        spectral_s = s1.timings.get("spectral_s", 0.0) + s2.timings.get("spectral_s", 0.0)
+        extra_pre = float(info.get("preprocess_s", 0.0))
+        t2 = time.perf_counter()
+        src, rows = s1.geodesics(ds.eval_sources(plan.entry, plan.root, pair.shape1), plan.geodesic)
+        p2p_21 = np.asarray(out["p2p_21"], dtype=np.int64)
+        err = pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows)
+        err_sym = pair_errors(p2p_21, gt["sym1"], gt["idx2"], src, rows) if "sym1" in gt else None
+        row.update(pair_summary(err, err_sym))
+        row.update({"status": "ok", "error": None, "n1": s1.n, "n2": s2.n,
+                    "timings": {"load_s": load_s, "preprocess_s": spectral_s + extra_pre,
+                                "match_s": match_wall - extra_pre, "total_s": spectral_s + match_wall,
+                                "eval_s": time.perf_counter() - t2},
+                    "peak_rss_mb": mem.peak, "peak_rss_delta_mb": mem.peak - mem.start, "info": info})
+        arrays = {"p2p_21": p2p_21, "errors": err.astype(np.float32)}
+        if err_sym is not None:
+            arrays["errors_sym"] = err_sym.astype(np.float32)
+        if out.get("C12") is not None:
+            arrays["C12"] = np.asarray(out["C12"], dtype=np.float32)
+        arrays.update(out.get("arrays", {}))
+    except Exception as exc:  # one bad pair must not stop a benchmark of hundreds
+        row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(limit=8)})
+        arrays = {}
+    row["finished"] = time.time()
+    store.write_pair(plan.rdir, row, arrays)
+    return {k: row.get(k) for k in ("pair_id", "status", "error", "mean_error_x100")}
+
+
+def execute(plan: RunPlan, jobs: int = 1, retry_failed: bool = False, progress: bool = True) -> dict:
+    """Run every unfinished pair of the plan, then summarise all of its stored rows."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    store.write_spec(plan.rdir, plan.spec)
+    done = store.finished_pairs(plan.rdir, retry_failed)
+    todo = [p for p in plan.pairs if p.id not in done]
+    n_jobs = max(1, min(jobs, len(todo))) if todo else 1
+    bar_opts = {"disable": not progress, "file": sys.stderr, "dynamic_ncols": True}
+    if todo:
+        targets = sorted({p.shape1 for p in todo})
+        geo_fail = {}
+        with tqdm(total=len(targets), desc=f"{plan.entry['name']}: geodesics ({plan.geodesic})", unit="shape", **bar_opts) as bar:
+            tasks = (delayed(_safe_prepare)(plan.entry, plan.root, t, plan.geodesic) for t in targets)
+            for name, err in Parallel(n_jobs=min(n_jobs, len(targets)), return_as="generator_unordered")(tasks):
+                if err:
+                    geo_fail[name] = err
+                bar.update()
+        with tqdm(total=len(todo), desc=f"{plan.entry['name']}: {plan.method}", unit="pair", **bar_opts) as bar:
+            tasks = (delayed(evaluate_pair)(plan, p) for p in todo)
+            for res in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks):
+                bar.update()
+                if res["status"] != "ok":
+                    bar.write(f"pair {res['pair_id']} failed: {res['error']}", file=sys.stderr)
+    return summarise(plan)
+
+
+def _safe_prepare(entry, root, name, geodesic):
+    try:
+        prepare_shape(entry, root, name, geodesic)
+        return name, None
+    except Exception as exc:  # reported per pair when the pair runs
+        return name, str(exc)
+
+
+def summarise(plan: RunPlan) -> dict:
+    """Summary over the plan's pairs from the stored rows and arrays alone."""
+    wanted = {p.id for p in plan.pairs}
+    rows = [r for r in store.load_rows(plan.rdir) if r["pair_id"] in wanted]
+    ok = [r for r in rows if r["status"] == "ok"]
+    errors = [store.load_arrays(plan.rdir, r["pair_id"])["errors"].astype(np.float64) for r in ok]
+    flips = [r.get("mean_error_flip_x100") for r in ok]
+    summ = run_summary(errors, flips if ok and "mean_error_flip_x100" in ok[0] else None,
+                       sampled=len(plan.pairs) < plan.total_pairs)
+    secs = [r["timings"]["total_s"] for r in ok]
+    return {
+        "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
+        "run": plan.rdir.name, "results": str(plan.rdir), "geodesic": plan.geodesic,
+        "align": plan.cfg.get("align", "n/a"),
+        "pairs_total": plan.total_pairs, "pairs_selected": len(plan.pairs),
+        "pairs_ok": len(ok), "pairs_failed": sum(r["status"] == "failed" for r in rows),
+        "mean_error_x100": summ.get("mean_error_x100"), "median_error_x100": summ.get("median_error_x100"),
+        "auc": summ.get("auc"), "mean_error_flip_x100": summ.get("mean_error_flip_x100"),
+        "ci95": summ.get("ci95"),
+        "seconds_per_pair": float(np.mean(secs)) if secs else None,
+        "preprocess_s_per_pair": float(np.mean([r["timings"]["preprocess_s"] for r in ok])) if ok else None,
+        "match_s_per_pair": float(np.mean([r["timings"]["match_s"] for r in ok])) if ok else None,
+    }

@@ -1,0 +1,89 @@
+"""The result store: one JSON row and one array file per pair, under <out>/<dataset>/<method>/<run key>/.
+
+Every file is written atomically (temporary file + rename), so an interrupted or concurrent run never
+leaves a half-written row that a later read would take as valid.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .io import atomic_save_npz, atomic_write_text
+
+
+def results_root(explicit: str | os.PathLike | None = None) -> Path:
+    return Path(explicit or os.environ.get("SNK_BENCH_RESULTS", "snk-results")).expanduser()
+
+
+def run_key(spec: dict) -> str:
+    """Hash of everything that defines a run's numbers (method, full config, protocol, geodesic solver)."""
+    return hashlib.sha1(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+
+def run_dir(out: Path, spec: dict) -> Path:
+    return out / spec["dataset"] / spec["method"] / run_key(spec)
+
+
+def write_spec(rdir: Path, spec: dict) -> None:
+    path = rdir / "run.json"
+    if not path.is_file():
+        atomic_write_text(path, json.dumps(spec, indent=1, sort_keys=True, default=str))
+
+
+def row_path(rdir: Path, pair_id: str) -> Path:
+    return rdir / "pairs" / f"{pair_id}.json"
+
+
+def read_row(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def finished_pairs(rdir: Path, retry_failed: bool = False) -> set[str]:
+    done = set()
+    for p in (rdir / "pairs").glob("*.json"):
+        row = read_row(p)
+        if row and (row.get("status") == "ok" or (row.get("status") == "failed" and not retry_failed)):
+            done.add(p.stem)
+    return done
+
+
+def write_pair(rdir: Path, row: dict, arrays: dict[str, np.ndarray]) -> None:
+    """Arrays first, then the row: a row on disk always has its arrays beside it."""
+    pid = row["pair_id"]
+    if arrays:
+        atomic_save_npz(rdir / "pairs" / f"{pid}.npz", **arrays)
+    atomic_write_text(row_path(rdir, pid), json.dumps(row, indent=1, sort_keys=True, default=_json_default))
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def load_arrays(rdir: Path, pair_id: str) -> dict[str, np.ndarray]:
+    with np.load(rdir / "pairs" / f"{pair_id}.npz") as z:
+        return {k: z[k] for k in z.files}
+
+
+def iter_runs(out: Path):
+    """(run directory, spec) for every stored run under `out`."""
+    for spec_path in sorted(out.glob("*/*/*/run.json")):
+        spec = read_row(spec_path)
+        if spec:
+            yield spec_path.parent, spec
+
+
+def load_rows(rdir: Path) -> list[dict]:
+    rows = [read_row(p) for p in sorted((rdir / "pairs").glob("*.json"))]
+    return [r for r in rows if r]

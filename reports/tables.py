@@ -1,0 +1,163 @@
+"""Leaderboard tables from stored rows only (never recomputes), with the paper's numbers as quoted rows."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from eval import store
+from eval.matchers import get_matcher
+from eval.metrics import auc, bootstrap_ci
+from protocols import PUBLISHED, all_protocols
+
+# Quoted results name datasets as the papers do; this maps them onto our protocol names.
+QUOTED_DATASET = {"SHREC19_r": "SHREC19_r_rebuilt"}
+
+
+def run_label(spec: dict) -> str:
+    """The method name, plus the options that differ from its defaults (and a non-default solver)."""
+    try:
+        defaults = get_matcher(spec["method"])["defaults"]
+    except KeyError:
+        defaults = {}
+    diff = [f"{k}={v}" for k, v in sorted(spec["config"].items()) if defaults.get(k, object()) != v]
+    label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
+    if spec.get("geodesic", "heat") != "heat":
+        label += f" ({spec['geodesic']} geodesics)"
+    return label
+
+
+def dataset_label(name: str, rebuilt: bool) -> str:
+    return f"{name} (rebuilt)" if rebuilt and "rebuilt" not in name else name
+
+
+def total_pairs(dataset: str, split: str = "test") -> int | None:
+    """The protocol's pair count, where its data is reachable (for 'n of N' in tables)."""
+    from eval import datasets as ds
+
+    try:
+        entry = next(e for e in all_protocols().values() if e["name"] == dataset)
+        return len(ds.all_pairs(entry, ds.data_root(), split)[0])
+    except Exception:
+        return None
+
+
+def collect_runs(out: Path) -> pd.DataFrame:
+    """One row per stored run: its summary over every pair stored for it."""
+    records = []
+    for rdir, spec in store.iter_runs(out):
+        rows = store.load_rows(rdir)
+        ok = [r for r in rows if r.get("status") == "ok"]
+        if not rows:
+            continue
+        errs = [store.load_arrays(rdir, r["pair_id"])["errors"].astype(np.float64) for r in ok]
+        allerr = np.concatenate(errs) if errs else np.array([])
+        means = [100 * e.mean() for e in errs]
+        counts = [len(e) for e in errs]
+        n_total = total_pairs(spec["dataset"], spec.get("split", "test"))
+        sampled = n_total is None or len(ok) < n_total
+        flips = [r.get("mean_error_flip_x100") for r in ok]
+        records.append({
+            "dataset": dataset_label(spec["dataset"], spec.get("rebuilt", False)),
+            "method": run_label(spec), "kind": "measured", "run": rdir.name, "path": str(rdir),
+            "pairs": len(ok), "pairs_total": n_total, "failed": sum(r.get("status") == "failed" for r in rows),
+            "mean_error_x100": float(100 * allerr.mean()) if len(allerr) else np.nan,
+            "median_error_x100": float(100 * np.median(allerr)) if len(allerr) else np.nan,
+            "auc": auc(allerr) if len(allerr) else np.nan,
+            "flip_mean_x100": float(np.average(flips, weights=counts)) if ok and None not in flips else np.nan,
+            "ci95": bootstrap_ci(means, counts) if sampled and len(ok) > 1 else None,
+            "s_per_pair": float(np.mean([r["timings"]["total_s"] for r in ok])) if ok else np.nan,
+            "preprocess_s": float(np.mean([r["timings"]["preprocess_s"] for r in ok])) if ok else np.nan,
+            "match_s": float(np.mean([r["timings"]["match_s"] for r in ok])) if ok else np.nan,
+            "peak_rss_mb": float(np.max([r["peak_rss_mb"] for r in ok])) if ok else np.nan,
+            "geodesic": spec.get("geodesic", "heat"), "align": spec["config"].get("align", "n/a"),
+        })
+    return pd.DataFrame.from_records(records)
+
+
+def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
+    q = pd.read_csv(PUBLISHED)
+    q["dataset"] = q["dataset"].map(lambda d: dataset_label(QUOTED_DATASET.get(d, d), d in QUOTED_DATASET))
+    q = q.rename(columns={"mean_geodesic_error_x100": "mean_error_x100"})
+    q["kind"] = "quoted: " + q["source"]
+    q["method"] = q["method"] + " (" + q["family"] + ")"
+    if datasets is not None:
+        q = q[q["dataset"].isin(datasets)]
+    return q[["dataset", "method", "kind", "mean_error_x100"]]
+
+
+def leaderboard(out: Path, with_quoted: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(wide table: methods x datasets of mean error x100, long table of every measured run)."""
+    runs = collect_runs(out)
+    frames = [runs[["dataset", "method", "kind", "mean_error_x100"]]] if len(runs) else []
+    if with_quoted:
+        frames.append(quoted_rows(set(runs["dataset"]) if len(runs) else None))
+    both = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["dataset", "method", "kind", "mean_error_x100"])
+    wide = both.pivot_table(index=["kind", "method"], columns="dataset", values="mean_error_x100", aggfunc="first")
+    wide = wide.reset_index().sort_values(["kind", "method"], key=lambda s: s.map(_kind_order) if s.name == "kind" else s)
+    return wide.reset_index(drop=True), runs
+
+
+def _kind_order(kind: str) -> int:
+    return 0 if kind == "measured" else 1
+
+
+def _fmt(v, digits=2) -> str:
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+DETAIL_COLUMNS = ["dataset", "method", "pairs", "failed", "mean_error_x100", "ci95", "median_error_x100", "auc",
+                  "flip_mean_x100", "s_per_pair", "preprocess_s", "match_s", "peak_rss_mb", "geodesic"]
+
+
+def details(runs: pd.DataFrame) -> pd.DataFrame:
+    if not len(runs):
+        return runs
+    d = runs.copy()
+    d["pairs"] = [f"{p}/{t}" if t else f"{p}" for p, t in zip(d["pairs"], d["pairs_total"])]
+    return d[DETAIL_COLUMNS].sort_values(["dataset", "mean_error_x100"]).reset_index(drop=True)
+
+
+def to_markdown(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(map(str, cols)) + " |", "|" + "---|" * len(cols)]
+    for _, r in df.iterrows():
+        lines.append("| " + " | ".join(_fmt(r[c]) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def to_latex(df: pd.DataFrame, caption: str) -> str:
+    cols = list(df.columns)
+    esc = lambda s: str(s).replace("_", r"\_").replace("%", r"\%").replace("&", r"\&")
+    lines = [r"\begin{table}[t]", r"\centering", r"\begin{tabular}{" + "l" * 2 + "r" * (len(cols) - 2) + "}",
+             r"\toprule", " & ".join(esc(c) for c in cols) + r" \\", r"\midrule"]
+    for _, r in df.iterrows():
+        lines.append(" & ".join(esc(_fmt(r[c])) for c in cols) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", rf"\caption{{{esc(caption)}}}", r"\end{table}"]
+    return "\n".join(lines)
+
+
+def render(out: Path, fmt: str = "md", with_quoted: bool = True) -> str:
+    wide, runs = leaderboard(out, with_quoted)
+    det = details(runs)
+    if fmt == "csv":
+        return det.to_csv(index=False) + "\n" + wide.to_csv(index=False)
+    if fmt == "json":
+        return json.dumps({"leaderboard": json.loads(wide.to_json(orient="records")),
+                           "runs": json.loads(runs.to_json(orient="records"))}, indent=1)
+    cap = "Mean geodesic error x100 (Princeton protocol, lower is better); quoted rows are the papers' numbers, not measured here"
+    if fmt == "tex":
+        return to_latex(wide, cap) + "\n\n" + to_latex(det, "Measured runs: error, AUC, pairs evaluated, runtime")
+    return (f"## Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n\n## Measured runs\n\n"
+            f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "
+            f"ci95: bootstrap over pairs when a run covers a sample; seconds per pair = preprocessing + matching.\n\n"
+            f"{to_markdown(det)}\n")

@@ -1,0 +1,1 @@
+"""SNK (Shape Non-rigid Kinematics, NeurIPS 2023) as a library; knows nothing about datasets."""
