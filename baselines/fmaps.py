@@ -7,6 +7,7 @@ matched to vertex j of shape 2; `evecs` are mass-orthonormal Laplacian eigenvect
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 
 def nn_query(ref: np.ndarray, query: np.ndarray, chunk: int = 512) -> np.ndarray:
@@ -68,30 +69,70 @@ def multiplication_operator(f: np.ndarray, evecs: np.ndarray, mass: np.ndarray) 
     return evecs.T @ ((mass * f)[:, None] * evecs)
 
 
+def face_gradient_operator(verts: np.ndarray, faces: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """(G, normals, areas): G (3F x n) maps vertex values to per-face gradients, rows x, y, z per face."""
+    v0, v1, v2 = (verts[faces[:, i]] for i in range(3))
+    cross = np.cross(v1 - v0, v2 - v0)
+    double_area = np.linalg.norm(cross, axis=1)
+    normals = cross / double_area[:, None]
+    rows, cols, vals = [], [], []
+    # grad of the hat function of corner i is n x (edge opposite i) / (2 A), the edge taken counter-clockwise
+    for i, edge in enumerate((v2 - v1, v0 - v2, v1 - v0)):
+        g = np.cross(normals, edge) / double_area[:, None]
+        for axis in range(3):
+            rows.append(3 * np.arange(len(faces)) + axis)
+            cols.append(faces[:, i])
+            vals.append(g[:, axis])
+    G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * len(faces), len(verts)))
+    return G, normals, double_area / 2
+
+
+def orientation_operator(f: np.ndarray, evecs: np.ndarray, G: sp.csr_matrix, normals: np.ndarray,
+                         areas: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Phi^T (g -> <n x grad f, grad g>) Phi (k x k): commutes with C12 when the map keeps orientation."""
+    nf = len(faces)
+    grad_f = (G @ f).reshape(nf, 3)
+    rot = np.cross(normals, grad_f)  # grad f turned by 90 degrees in each face's plane
+    grad_phi = (G @ evecs).reshape(nf, 3, -1)
+    per_face = np.einsum("fd,fdk->fk", rot, grad_phi)  # <n x grad f, grad phi_j> on each face
+    phi_face = evecs[faces].mean(1)  # (F, k)
+    return phi_face.T @ (areas[:, None] * per_face)
+
+
+def commutativity_hessian(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """H with x^T H x = ||C X - Y C||^2 for x = C (k2 x k1) in row-major order."""
+    k1, k2 = X.shape[0], Y.shape[0]
+    return np.kron(np.eye(k2), X @ X.T) - np.kron(Y, X) - np.kron(Y.T, X.T) + np.kron(Y.T @ Y, np.eye(k1))
+
+
 def fit_descriptor_fmap(descr1: np.ndarray, descr2: np.ndarray,
                         evals1: np.ndarray, evecs1: np.ndarray, mass1: np.ndarray,
                         evals2: np.ndarray, evecs2: np.ndarray, mass2: np.ndarray,
-                        w_descr: float = 1.0, w_lap: float = 1e-2, w_dcomm: float = 1e-1) -> np.ndarray:
-    """C12 minimising descriptor preservation + Laplacian commutativity + descriptor commutativity.
+                        w_descr: float = 1.0, w_lap: float = 1e-2, w_dcomm: float = 1e-1,
+                        w_orient: float = 0.0, orient_ops: tuple | None = None) -> np.ndarray:
+    """C12 minimising descriptor preservation + Laplacian, descriptor and (optionally) orientation commutativity.
 
-    The energy is the one pyFM fits iteratively (same terms, same normalisation of the Laplacian
-    term); it is quadratic in C12, so it is minimised exactly by one (k1 k2)-sized linear solve.
+    Every term is quadratic in C12, so the minimum is one (k1 k2)-sized linear solve. Each term is
+    scaled by the mean diagonal of its Hessian, so the weights compare terms of equal size.
+    `orient_ops` = (list of k1 x k1, list of k2 x k2) orientation operators, one per descriptor.
     """
     k1, k2 = evecs1.shape[1], evecs2.shape[1]
+    dim = k1 * k2
     A = evecs1.T @ (mass1[:, None] * descr1)  # (k1, p)
     B = evecs2.T @ (mass2[:, None] * descr2)  # (k2, p)
     # Unknown x = C12 in row-major order: x[i * k1 + j] = C12[i, j].
-    H = np.kron(np.eye(k2), w_descr * (A @ A.T))
-    rhs = w_descr * (B @ A.T).ravel()
-    sq = np.square(evals1[None, :] - evals2[:, None])
-    H[np.diag_indices_from(H)] += w_lap * (sq / np.linalg.norm(sq)).ravel()
-    if w_dcomm:
-        XX, YY, YX = np.zeros((k1, k1)), np.zeros((k2, k2)), np.zeros((k2 * k1, k2 * k1))
-        for f1, f2 in zip(descr1.T, descr2.T):
-            X, Y = multiplication_operator(f1, evecs1, mass1), multiplication_operator(f2, evecs2, mass2)
-            XX += X @ X.T
-            YY += Y.T @ Y
-            YX += np.kron(Y, X)
-        # ||C X - Y C||^2 = x^T (I (x) X X^T - Y (x) X - Y^T (x) X^T + Y^T Y (x) I) x, X and Y symmetric.
-        H += w_dcomm * (np.kron(np.eye(k2), XX) - 2 * YX + np.kron(YY, np.eye(k1)))
+    H_descr = np.kron(np.eye(k2), A @ A.T)
+    scale = np.trace(H_descr) / dim
+    H = (w_descr / scale) * H_descr
+    rhs = (w_descr / scale) * (B @ A.T).ravel()
+    lap = np.square(evals1[None, :] - evals2[:, None]).ravel()
+    H[np.diag_indices_from(H)] += (w_lap / lap.mean()) * lap
+    terms = [(w_dcomm, [(multiplication_operator(f1, evecs1, mass1), multiplication_operator(f2, evecs2, mass2))
+                        for f1, f2 in zip(descr1.T, descr2.T)] if w_dcomm else [])]
+    if w_orient:
+        terms.append((w_orient, list(zip(*orient_ops))))
+    for w, ops in terms:
+        if w and ops:
+            Ht = sum(commutativity_hessian(X, Y) for X, Y in ops)
+            H += (w / (np.trace(Ht) / dim)) * Ht
     return np.linalg.solve(H, rhs).reshape(k2, k1)

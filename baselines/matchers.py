@@ -8,10 +8,13 @@ from scipy.spatial import cKDTree
 from eval.matchers import register, run_matcher, resolve_config
 
 from .descriptors import hks, normalise, wks
-from .fmaps import fit_descriptor_fmap, fm_to_p2p, p2p_to_fm, zoomout
+from .fmaps import face_gradient_operator, fit_descriptor_fmap, fm_to_p2p, orientation_operator, p2p_to_fm, zoomout
 
-DESCRIPTOR_DEFAULTS = {"k": 30, "k_descr": 100, "n_descr": 100, "descr_step": 5,
-                       "w_descr": 1.0, "w_lap": 1e-2, "w_dcomm": 1e-1}
+# Weights as in pyfmaps' README quick start (orientation term on: descriptors alone cannot tell left
+# from right); on 12 FAUST_r training pairs they gave 11.5 after ZoomOut against 20.2 with no
+# orientation term and 12.0 with w_lap = w_orient = 0.1 (see README, "Choosing the baseline weights").
+DESCRIPTOR_DEFAULTS = {"k": 30, "k_descr": 100, "n_descr": 100, "descr_step": 2,
+                       "w_descr": 1.0, "w_lap": 0.1, "w_dcomm": 1.0, "w_orient": 1.0}
 
 
 def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
@@ -23,8 +26,13 @@ def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     step = cfg["descr_step"]
     d1 = normalise(fn(evals1[:kd], evecs1[:, :kd], cfg["n_descr"])[:, ::step], mass1)
     d2 = normalise(fn(evals2[:kd], evecs2[:, :kd], cfg["n_descr"])[:, ::step], mass2)
+    orient_ops = None
+    if cfg["w_orient"]:
+        orient_ops = tuple([orientation_operator(f, ev[:, :k], *face_gradient_operator(s.verts_unit, s.faces), s.faces)
+                            for f in d.T] for s, d, ev in ((shape1, d1, evecs1), (shape2, d2, evecs2)))
     C12 = fit_descriptor_fmap(d1, d2, evals1[:k], evecs1[:, :k], mass1, evals2[:k], evecs2[:, :k], mass2,
-                              w_descr=cfg["w_descr"], w_lap=cfg["w_lap"], w_dcomm=cfg["w_dcomm"])
+                              w_descr=cfg["w_descr"], w_lap=cfg["w_lap"], w_dcomm=cfg["w_dcomm"],
+                              w_orient=cfg["w_orient"], orient_ops=orient_ops)
     return {"p2p_21": fm_to_p2p(C12, evecs1, evecs2), "C12": C12}
 
 

@@ -44,11 +44,11 @@ def pair_summary(errors: np.ndarray, errors_sym: np.ndarray | None = None) -> di
     return out
 
 
-def bootstrap_ci(pair_means: np.ndarray, weights: np.ndarray, n_boot: int = 2000, seed: int = 0) -> list[float]:
+def bootstrap_ci(pair_means: np.ndarray, weights: np.ndarray, n_boot: int = 2000, seed: int = 0) -> list[float] | None:
     """95 % interval of the point-weighted mean (x100 as given) over pairs resampled with replacement."""
     pair_means, weights = np.asarray(pair_means, float), np.asarray(weights, float)
     if len(pair_means) < 2:
-        return [float("nan"), float("nan")]
+        return None
     rng = np.random.default_rng(seed)
     pick = rng.integers(0, len(pair_means), size=(n_boot, len(pair_means)))
     w = weights[pick]
