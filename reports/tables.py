@@ -94,7 +94,7 @@ def leaderboard(out: Path, with_quoted: bool = True) -> tuple[pd.DataFrame, pd.D
     runs = collect_runs(out)
     frames = [runs[["dataset", "method", "kind", "mean_error_x100"]]] if len(runs) else []
     if with_quoted:
-        frames.append(quoted_rows(set(runs["dataset"]) if len(runs) else None))
+        frames.append(quoted_rows())
     both = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["dataset", "method", "kind", "mean_error_x100"])
     wide = both.pivot_table(index=["kind", "method"], columns="dataset", values="mean_error_x100", aggfunc="first")
     wide = wide.reset_index().sort_values(["kind", "method"], key=lambda s: s.map(_kind_order) if s.name == "kind" else s)

@@ -1,0 +1,74 @@
+"""Shared fixtures: an isolated cache, the benchmark data root (skipped, or failed in CI, when absent)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def isolated_cache(tmp_path_factory):
+    """Tests never read or write the user's cache unless SNK_BENCH_TEST_CACHE names one to reuse."""
+    path = os.environ.get("SNK_BENCH_TEST_CACHE") or str(tmp_path_factory.mktemp("cache"))
+    old = os.environ.get("SNK_BENCH_CACHE")
+    os.environ["SNK_BENCH_CACHE"] = path
+    yield Path(path)
+    if old is None:
+        os.environ.pop("SNK_BENCH_CACHE", None)
+    else:
+        os.environ["SNK_BENCH_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def data_root() -> Path:
+    """The real benchmark data; a skip names why, and CI (SNK_BENCH_REQUIRE_DATA=1) turns that into a failure."""
+    value = os.environ.get("SNK_BENCH_DATA")
+    reason = None
+    if not value:
+        reason = "SNK_BENCH_DATA is not set: tests on the real benchmark data are skipped"
+    elif not (Path(value) / "FAUST_r").is_dir():
+        reason = f"SNK_BENCH_DATA={value} holds no FAUST_r folder"
+    if reason:
+        if os.environ.get("SNK_BENCH_REQUIRE_DATA") == "1":
+            pytest.fail(reason + " (SNK_BENCH_REQUIRE_DATA=1)")
+        pytest.skip(reason)
+    return Path(value)
+
+
+def write_off(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
+    from eval.io import write_off as _w
+
+    _w(path, verts, faces)
+
+
+def write_vts(path: Path, idx0: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(str(i + 1) for i in idx0) + "\n")
+
+
+@pytest.fixture
+def tiny_dataset(tmp_path, monkeypatch):
+    """A dataset in the common off/ + corres/ layout built from the synthetic shapes, with its own
+    protocol entry in a folder given through SNK_BENCH_PROTOCOLS: what a user adds for a new dataset."""
+    from eval.synthetic import make_shape
+
+    root = tmp_path / "data"
+    for name in ("blob_00", "blob_01", "blob_02"):
+        verts, faces, vts = make_shape(name)
+        write_off(root / "TINY" / "off" / f"{name}.off", verts, faces)
+        write_vts(root / "TINY" / "corres" / f"{name}.vts", vts)
+    proto = tmp_path / "protocols"
+    proto.mkdir()
+    (proto / "tiny.toml").write_text(
+        'name = "TINY"\naliases = ["tiny"]\nlayout = "off_corres"\nfolder = "TINY"\n'
+        '[split]\ntest = { all = true }\n[pairs]\nkind = "unordered"\n[ground_truth]\nkind = "vts"\nsym = false\n')
+    monkeypatch.setenv("SNK_BENCH_PROTOCOLS", str(proto))
+    monkeypatch.setenv("SNK_BENCH_DATA", str(root))
+    from eval import datasets
+
+    datasets._load_shape.cache_clear()
+    yield root
+    datasets._load_shape.cache_clear()

@@ -1,0 +1,29 @@
+"""Reports come from stored rows only and mark quoted numbers as quoted."""
+
+from __future__ import annotations
+
+import json
+
+from eval.runner import execute, plan_run
+from reports.plots import plot_curves
+from reports.tables import render
+
+
+def test_report_formats_from_stored_rows(tmp_path):
+    for method in ("nn-xyz", "wks"):
+        execute(plan_run("synthetic", method, pairs=3, out=tmp_path), progress=False)
+    md = render(tmp_path, "md")
+    assert "| measured | nn-xyz |" in md and "| measured | wks |" in md
+    assert "quoted: SNK paper table" in md  # the paper's rows, marked
+    data = json.loads(render(tmp_path, "json"))
+    measured = [r for r in data["runs"] if r["dataset"] == "synthetic"]
+    assert {r["method"] for r in measured} == {"nn-xyz", "wks"} and all(r["pairs"] == 3 for r in measured)
+    assert "\\begin{tabular}" in render(tmp_path, "tex")
+    assert "mean_error_x100" in render(tmp_path, "csv")
+    assert "quoted" not in render(tmp_path, "md", with_quoted=False).split("## Measured")[0].replace("quoted rows", "")
+
+
+def test_plot_writes_png_and_pdf(tmp_path):
+    execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path), progress=False)
+    paths = plot_curves(tmp_path, tmp_path / "plots")
+    assert {p.suffix for p in paths} == {".png", ".pdf"} and all(p.stat().st_size > 1000 for p in paths)

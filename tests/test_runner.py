@@ -1,0 +1,72 @@
+"""The runner and CLI on the built-in data: stored rows, resume without recomputation, JSON, sampling."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from click.testing import CliRunner
+
+from eval import store
+from eval.cli import main
+from eval.datasets import spread_sample
+from eval.runner import execute, plan_run
+
+
+def test_rows_carry_what_reproduces_them(tmp_path):
+    plan = plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path)
+    summary = execute(plan, progress=False)
+    assert summary["pairs_ok"] == 3 and summary["pairs_total"] == 15 and summary["ci95"] is not None
+    row = store.load_rows(plan.rdir)[0]
+    for key in ("config", "config_hash", "align", "geodesic", "versions", "seed", "timings", "peak_rss_mb", "status"):
+        assert key in row
+    assert set(row["timings"]) >= {"preprocess_s", "match_s", "total_s"}
+    arrays = store.load_arrays(plan.rdir, row["pair_id"])
+    assert len(arrays["p2p_21"]) == row["n2"] and len(arrays["errors"]) == row["n_points"]
+    assert abs(100 * arrays["errors"].mean() - row["mean_error_x100"]) < 1e-3
+
+
+def test_rerun_skips_finished_pairs(tmp_path):
+    plan = plan_run("synthetic", "nn-xyz", pairs=4, out=tmp_path)
+    first = execute(plan, progress=False)
+    stamps = {p.name: p.stat().st_mtime_ns for p in (plan.rdir / "pairs").glob("*.json")}
+    again = execute(plan_run("synthetic", "nn-xyz", pairs=4, out=tmp_path), progress=False)
+    assert stamps == {p.name: p.stat().st_mtime_ns for p in (plan.rdir / "pairs").glob("*.json")}
+    assert first["mean_error_x100"] == again["mean_error_x100"]
+    other = plan_run("synthetic", "nn-xyz", pairs=4, out=tmp_path, sets={"align": "oracle"})
+    assert other.rdir != plan.rdir  # another configuration is another run
+
+
+def test_spread_sample_is_deterministic_and_spread():
+    items = list(range(190))
+    s = spread_sample(items, 5)
+    assert s == spread_sample(items, 5) and s[0] == 0 and s[-1] == 189 and len(s) == 5
+
+
+def test_cli_run_json_is_last_line(tmp_path):
+    result = CliRunner().invoke(main, ["run", "-d", "synthetic", "-m", "nn-xyz", "--pairs", "2", "--json",
+                                       "--out", str(tmp_path), "--no-plot"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output.strip().splitlines()[-1])
+    assert summary["pairs_ok"] == 2 and summary["pairs_failed"] == 0
+    for key in ("dataset", "method", "mean_error_x100", "median_error_x100", "auc", "ci95", "seconds_per_pair"):
+        assert key in summary
+    assert 0 < summary["mean_error_x100"] < 20
+
+
+def test_cli_one_pair_and_bad_set(tmp_path):
+    ok = CliRunner().invoke(main, ["run", "-m", "nn-xyz", "--pair", "blob_01,blob_00", "--out", str(tmp_path), "--no-plot"])
+    assert ok.exit_code == 0 and "1/1" in ok.output
+    bad = CliRunner().invoke(main, ["run", "-m", "wks", "--set", "k", "--out", str(tmp_path)])
+    assert bad.exit_code != 0 and "key=value" in bad.output
+
+
+def test_default_run_beats_the_sanity_floor(tmp_path):
+    """`snk-bench run` with no arguments: the built-in set, the default method, the table and the curves."""
+    result = CliRunner().invoke(main, ["run", "--out", str(tmp_path), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output.strip().splitlines()[-1])
+    assert summary["dataset"] == "synthetic" and summary["pairs_ok"] == 15
+    assert summary["mean_error_x100"] < 6.0  # measured 4.72 for zoomout
+    assert (tmp_path / "plots" / "curves_synthetic.png").is_file()
+    assert np.isfinite(summary["auc"]) and summary["auc"] > 0.5
