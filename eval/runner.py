@@ -18,6 +18,7 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
+from .align import align_source
 from .matchers import resolve_config, run_matcher
 from .metrics import pair_errors, pair_summary, run_summary
 
@@ -86,6 +87,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     entry = get_protocol(dataset)
     root = ds.data_root(data_root)
     cfg = resolve_config(method, sets)
+    if cfg.get("align") == "protocol":  # auto wherever the data is not known to be pre-aligned
+        cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")
@@ -134,9 +137,10 @@ def evaluate_pair(plan: RunPlan, pair) -> dict:
             pass
         with PeakRSS() as mem:
             t1 = time.perf_counter()
-            out = run_matcher(plan.method, s1, s2, plan.cfg)
+            s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt) if "align" in plan.cfg else (s2, {})
+            out = run_matcher(plan.method, s1, s2_in, plan.cfg)
             match_wall = time.perf_counter() - t1
-        info = out.get("info", {})
+        info = {**out.get("info", {}), **align_info}
         # Spectral operators count as preprocessing at the cost they had when computed, cached or not.
         spectral_s = s1.timings.get("spectral_s", 0.0) + s2.timings.get("spectral_s", 0.0)
         extra_pre = float(info.get("preprocess_s", 0.0))

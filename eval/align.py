@@ -1,0 +1,57 @@
+"""Rigid alignment of the source to the target before an extrinsic matcher runs (none, oracle, auto).
+
+`oracle` fits on the ground truth and is an upper bound, never a zero-shot number; `auto` uses no
+ground truth: a trimmed rigid fit on the map of an intrinsic matcher (wks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+ALIGN_MODES = ("none", "oracle", "auto")
+
+
+def rigid_rotation(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Rotation R (det +1) minimising sum w ||(src - mean) R - (dst - mean)||^2 (row vectors)."""
+    w = np.ones(len(src)) if weights is None else weights
+    w = w / w.sum()
+    a = src - (w[:, None] * src).sum(0)
+    b = dst - (w[:, None] * dst).sum(0)
+    U, _, Vt = np.linalg.svd(a.T @ (w[:, None] * b))
+    d = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    return U @ np.diag([1.0, 1.0, d]) @ Vt
+
+
+def trimmed_rotation(src: np.ndarray, dst: np.ndarray, keep: float = 0.5, rounds: int = 5) -> np.ndarray:
+    """Rigid fit that refits on the `keep` fraction of correspondences with the smallest residuals."""
+    R = rigid_rotation(src, dst)
+    for _ in range(rounds):
+        res = np.linalg.norm((src - src.mean(0)) @ R - (dst - dst.mean(0)), axis=1)
+        w = (res <= np.quantile(res, keep)).astype(float)
+        R = rigid_rotation(src, dst, w)
+    return R
+
+
+def rotated(shape, R: np.ndarray):
+    """A copy of the shape with its centred unit-area vertices rotated; operators are reused (same key)."""
+    out = dataclasses.replace(shape, verts=shape.verts_unit @ R, timings=dict(shape.timings))
+    out.__dict__["key"] = shape.key  # rotation and the unit-area normalisation leave the spectrum unchanged
+    return out
+
+
+def align_source(mode: str, shape1, shape2, truth: dict) -> tuple[object, dict]:
+    """Shape 2 rotated onto shape 1 by the given mode, and what to record about it."""
+    if mode == "none":
+        return shape2, {"align": "none"}
+    if mode == "oracle":
+        R = rigid_rotation(shape2.verts_unit[truth["idx2"]], shape1.verts_unit[truth["idx1"]])
+    elif mode == "auto":
+        from .matchers import resolve_config, run_matcher
+
+        p2p_21 = run_matcher("wks", shape1, shape2, resolve_config("wks"))["p2p_21"]
+        R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[p2p_21])
+    else:
+        raise ValueError(f"unknown alignment {mode!r}; choose from {', '.join(ALIGN_MODES)}")
+    return rotated(shape2, R), {"align": mode, "align_rotation": R.tolist()}

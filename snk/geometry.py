@@ -1,0 +1,73 @@
+"""Per-mesh precomputation for SNK on numpy arrays: normals, DiffusionNet gradients, PriMo adjacency."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+
+def face_normals_areas(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cross = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
+    norm = np.linalg.norm(cross, axis=1)
+    return cross / np.maximum(norm, 1e-30)[:, None], norm / 2
+
+
+def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted mean of the incident face normals, unit length."""
+    fn, fa = face_normals_areas(verts, faces)
+    n = np.zeros_like(verts)
+    for c in range(3):
+        np.add.at(n, faces[:, c], fn * fa[:, None])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+
+
+def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An orthonormal tangent basis (bx, by) per vertex, by = n x bx."""
+    ref = np.where(np.abs(normals[:, [0]]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    bx = ref - (ref * normals).sum(1, keepdims=True) * normals
+    bx /= np.linalg.norm(bx, axis=1, keepdims=True)
+    return bx, np.cross(normals, bx)
+
+
+def gradient_operators(verts: np.ndarray, faces: np.ndarray, eps: float = 1e-5) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """(gradX, gradY), each n x n: least-squares gradient of a vertex function over the one-ring, in
+    each vertex's tangent frame (as DiffusionNet builds them)."""
+    n = len(verts)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.concatenate([e, e[:, ::-1]]), axis=0)  # directed edges i -> j, each once
+    i, j = e[:, 0], e[:, 1]
+    normals = vertex_normals(verts, faces)
+    bx, by = tangent_frames(normals)
+    vec = verts[j] - verts[i]
+    coords = np.stack([(vec * bx[i]).sum(1), (vec * by[i]).sum(1)], axis=1)  # (E, 2) in i's frame
+    lhs = np.zeros((n, 2, 2))
+    np.add.at(lhs, i, coords[:, :, None] * coords[:, None, :])
+    lhs += eps * np.eye(2)
+    w = np.einsum("eab,eb->ea", np.linalg.inv(lhs)[i], coords)  # grad_i = sum_j w_ij (f_j - f_i)
+    ops = []
+    for c in range(2):
+        rows = np.concatenate([i, i])
+        cols = np.concatenate([j, i])
+        vals = np.concatenate([w[:, c], -w[:, c]])
+        ops.append(sp.csr_matrix((vals, (rows, cols)), shape=(n, n)))
+    return ops[0], ops[1]
+
+
+def interior_edges(verts: np.ndarray, faces: np.ndarray) -> dict:
+    """PriMo adjacency: every edge shared by exactly two faces, its endpoints, faces and weight.
+
+    Boundary and non-manifold edges are skipped. Weight = |e|^2 / (A_f + A_g) on the undeformed mesh.
+    """
+    nf = len(faces)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    face_of = np.tile(np.arange(nf), 3)
+    key = np.sort(e, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    key, face_of = key[order], face_of[order]
+    uniq, start, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    two = counts == 2
+    a, b = uniq[two, 0], uniq[two, 1]
+    f, g = face_of[start[two]], face_of[start[two] + 1]
+    _, areas = face_normals_areas(verts, faces)
+    weight = np.sum((verts[a] - verts[b]) ** 2, axis=1) / (areas[f] + areas[g])
+    return {"a": a, "b": b, "f": f, "g": g, "weight": weight}

@@ -1,0 +1,201 @@
+"""SNK's per-pair optimisation: three networks trained from scratch on one pair (method.md sections 2-6).
+
+Shape 1 is the target (encoded), shape 2 the source (deformed). `fit_pair` takes plain arrays per shape
+and a configuration, and returns the lowest-loss outputs with the loss curve per term.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
+
+import numpy as np
+import scipy.sparse as sp
+import torch
+from torch import nn
+
+from .decoder import OffsetDecoder, PrismDecoder
+from .diffusion_net import DiffusionNet, Ops
+from .fmap import fmap_from_soft, soft_map, solve_fmap
+from .primo import arap_energy, primo_energy
+
+LOSS_TERMS = ("mse", "fmap", "cycle", "primo", "arap")
+
+
+def sparse_to_torch(A: sp.spmatrix, device, dtype) -> torch.Tensor:
+    A = A.tocoo()
+    idx = torch.from_numpy(np.vstack([A.row, A.col]).astype(np.int64))
+    return torch.sparse_coo_tensor(idx, torch.from_numpy(A.data), A.shape, check_invariants=False).coalesce().to(device=device, dtype=dtype)
+
+
+def shape_tensors(arrays: dict, cfg: dict, device, dtype) -> dict:
+    """Per-shape arrays (xyz, faces, mass, evals, evecs, gradX, gradY, normals, edges, input) as tensors."""
+    T = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype, device=device)  # noqa: E731
+    k_eig = cfg["k_eig"]
+    out = {
+        "xyz": T(arrays["xyz"]), "faces": torch.as_tensor(arrays["faces"], dtype=torch.long, device=device),
+        "mass": T(arrays["mass"]), "evals": T(arrays["evals"][:k_eig]), "evecs": T(arrays["evecs"][:, :k_eig]),
+        "normals": T(arrays["normals"]), "input": T(arrays["input"]),
+    }
+    out["ops"] = Ops(out["mass"], out["evals"], out["evecs"],
+                     sparse_to_torch(arrays["gradX"], device, dtype), sparse_to_torch(arrays["gradY"], device, dtype))
+    e = arrays["edges"]
+    out["edges"] = {k: torch.as_tensor(e[k], device=device, dtype=dtype if k == "weight" else torch.long)
+                    for k in ("a", "b", "f", "g", "weight")}
+    ring = np.concatenate([np.stack([e["a"], e["b"]]), np.stack([e["b"], e["a"]])], axis=1)
+    out["ring"] = torch.as_tensor(ring, dtype=torch.long, device=device)
+    return out
+
+
+class SNKNets(nn.Module):
+    """Feature extractor (Siamese), encoder and decoder, or the ablations' replacements."""
+
+    def __init__(self, cfg: dict, c_in: int, n1: int, n2: int):
+        super().__init__()
+        drop = bool(cfg["dropout"])
+        w, nb = cfg["width"], cfg["blocks"]
+        if cfg["features"] == "free":
+            self.free1 = nn.Parameter(torch.randn(n1, cfg["feat_dim"]) * 0.1)
+            self.free2 = nn.Parameter(torch.randn(n2, cfg["feat_dim"]) * 0.1)
+        else:
+            self.extractor = DiffusionNet(c_in, cfg["feat_dim"], w, nb, drop)
+        if cfg["encoder"] == "latent":
+            self.latent = nn.Parameter(torch.zeros(cfg["latent_dim"]))
+        elif cfg["encoder"] == "diffusionnet":
+            self.encoder = DiffusionNet(3, cfg["latent_dim"], w, nb, drop)
+        else:
+            raise ValueError(f"unknown encoder {cfg['encoder']!r} (diffusionnet or latent)")
+        if cfg["decoder"] == "prism":
+            self.decoder = PrismDecoder(cfg["latent_dim"], cfg["decoder_width"], nb, cfg["decoder_feat"], drop)
+        else:
+            self.decoder = OffsetDecoder(cfg["decoder"], cfg["latent_dim"], cfg["decoder_width"], nb, drop)
+
+
+class Timers(dict):
+    """Seconds per stage, summed over calls; synchronises CUDA so GPU stages are timed honestly."""
+
+    def __init__(self, device):
+        super().__init__()
+        self.cuda = torch.device(device).type == "cuda"
+
+    @contextmanager
+    def __call__(self, name):
+        if self.cuda:
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        yield
+        if self.cuda:
+            torch.cuda.synchronize()
+        self[name] = self.get(name, 0.0) + time.perf_counter() - t
+
+
+@contextmanager
+def _nothing(_name):
+    yield
+
+
+def reduce(x: torch.Tensor, how: str) -> torch.Tensor:
+    return x.mean() if how == "mean" else x.sum()
+
+
+def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=_nothing) -> tuple[torch.Tensor, dict, dict]:
+    """One evaluation of every output and loss term; returns (total loss, terms, outputs)."""
+    k, tau, sim, red = cfg["k"], cfg["tau"], cfg["similarity"], cfg["reduction"]
+    with timer("feature nets"):
+        if cfg["features"] == "free":
+            F1, F2 = nets.free1, nets.free2
+        else:
+            F1, F2 = nets.extractor(s1["input"], s1["ops"]), nets.extractor(s2["input"], s2["ops"])
+    Phi1, Phi2 = s1["evecs"][:, :k], s2["evecs"][:, :k]
+    with timer("fmap layer"):
+        A1, A2 = Phi1.T @ (s1["mass"][:, None] * F1), Phi2.T @ (s2["mass"][:, None] * F2)
+        ev1, ev2 = s1["evals"][:k], s2["evals"][:k]
+        C12_0 = solve_fmap(A1, A2, ev1, ev2, cfg["lambda"], cfg["mask"], cfg["resolvent_gamma"])
+        C21_0 = solve_fmap(A2, A1, ev2, ev1, cfg["lambda"], cfg["mask"], cfg["resolvent_gamma"])
+    with timer("soft maps"):
+        Pi21_0, Pi12_0 = soft_map(Phi2 @ C12_0, Phi1, tau, sim), soft_map(Phi1 @ C21_0, Phi2, tau, sim)
+        C12, C21 = fmap_from_soft(Pi21_0, Phi1, Phi2, s2["mass"]), fmap_from_soft(Pi12_0, Phi2, Phi1, s1["mass"])
+        Pi21, Pi12 = soft_map(Phi2 @ C12, Phi1, tau, sim), soft_map(Phi1 @ C21, Phi2, tau, sim)
+    with timer("encoder"):
+        latent = nets.latent if cfg["encoder"] == "latent" else nets.encoder(s1["xyz"], s1["ops"]).max(dim=0).values
+    with timer("decoder"):
+        X3, R, t = nets.decoder(s2["xyz"], latent, s2["ops"], s2["faces"])
+    X1 = s1["xyz"]
+    terms = {}
+    with timer("losses"):
+        I = torch.eye(k, dtype=X1.dtype, device=X1.device)
+        if cfg["w_mse"]:
+            if cfg["recon_loss"] == "chamfer":
+                d = torch.cdist(X3, X1) ** 2
+                terms["mse"] = d.min(1).values.mean() + d.min(0).values.mean()
+            else:
+                terms["mse"] = reduce((Pi21 @ X1 - X3) ** 2, red)
+        if cfg["w_fmap"]:
+            terms["fmap"] = sum(reduce((P - I) ** 2, red) for P in (C12 @ C21, C21 @ C12, C12.T @ C12, C21.T @ C21))
+        if cfg["w_cycle"]:
+            terms["cycle"] = reduce((Pi12 @ (Pi21 @ X1) - X1) ** 2, red)
+    with timer("primo"):
+        if cfg["w_primo"] and R is not None:
+            terms["primo"] = primo_energy(s2["xyz"], s2["normals"], R, t, s2["edges"], cfg["primo_h"])
+        if cfg["w_arap"]:
+            terms["arap"] = arap_energy(s2["xyz"], X3, s2["ring"])
+    total = sum(cfg[f"w_{name}"] * value for name, value in terms.items())
+    return total, terms, {"X3": X3, "C12": C12, "C21": C21}
+
+
+def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None, timers: Timers | None = None) -> dict:
+    """Optimise the networks on one pair; returns the lowest-loss outputs and the loss curves."""
+    from tqdm.auto import tqdm
+
+    device = torch.device(cfg["device"])
+    dtype = {"float32": torch.float32, "float64": torch.float64}[cfg["dtype"]]
+    torch.manual_seed(int(cfg["seed"]))
+    np.random.seed(int(cfg["seed"]))
+    t0 = time.perf_counter()
+    s1, s2 = shape_tensors(shape1, cfg, device, dtype), shape_tensors(shape2, cfg, device, dtype)
+    nets = SNKNets(cfg, s1["input"].shape[1], len(s1["xyz"]), len(s2["xyz"])).to(device=device, dtype=dtype)
+    nets.train()
+    opt = torch.optim.Adam(nets.parameters(), lr=cfg["lr"])
+    setup_s = time.perf_counter() - t0
+    if progress is None:
+        progress = os.environ.get("SNK_BENCH_QUIET") != "1"
+    curves = {name: [] for name in ("total", *LOSS_TERMS)}
+    best = {"loss": float("inf"), "iteration": -1}
+    since_best = 0
+    timer = timers if timers is not None else _nothing
+    t_loop = time.perf_counter()
+    bar = tqdm(range(cfg["iterations"]), desc="snk", unit="it", leave=False, disable=not progress)
+    it = -1
+    for it in bar:
+        opt.zero_grad(set_to_none=True)
+        loss, terms, out = forward(nets, s1, s2, cfg, timer)
+        with timer("backward"):
+            loss.backward()
+        with timer("optimiser"):
+            opt.step()
+        value = float(loss.detach())
+        if not np.isfinite(value):
+            raise FloatingPointError(f"SNK loss became {value} at iteration {it}")
+        curves["total"].append(value)
+        for name in LOSS_TERMS:
+            curves[name].append(float(terms[name].detach()) if name in terms else None)
+        if value < best["loss"]:
+            best = {"loss": value, "iteration": it, "X3": out["X3"].detach().cpu().numpy(),
+                    "C12": out["C12"].detach().cpu().numpy()}
+            since_best = 0
+        else:
+            since_best += 1
+        if it % 10 == 0:
+            bar.set_postfix(loss=f"{value:.4g}", best=best["iteration"])
+        if since_best >= cfg["patience"]:
+            break
+    bar.close()
+    loop_s = time.perf_counter() - t_loop
+    iterations = it + 1
+    info = {"iterations": iterations, "best_iteration": best["iteration"], "best_loss": best["loss"],
+            "seconds_per_iteration": loop_s / max(iterations, 1), "setup_s": setup_s, "loop_s": loop_s,
+            "device": str(device), "loss_curve": {k: v for k, v in curves.items() if any(x is not None for x in v)}}
+    if device.type == "cuda":
+        info["cuda_peak_mb"] = torch.cuda.max_memory_allocated(device) / 2**20
+    return {"X3": best["X3"], "C12": best["C12"], "info": info}

@@ -1,0 +1,142 @@
+"""SNK's pieces, each against a property that a broken implementation would miss."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from eval.shapes import Shape
+from eval.synthetic import make_shape
+from snk.decoder import PrismDecoder, nearest_rotation
+from snk.diffusion_net import Ops
+from snk.fmap import fmap_from_soft, soft_map, solve_fmap
+from snk.geometry import interior_edges, vertex_normals
+from snk.matcher import ABLATIONS, SNK_DEFAULTS, pair_arrays
+from snk.optimize import shape_tensors
+from snk.primo import primo_energy
+
+
+
+@pytest.fixture(autouse=True, scope="module")
+def float64():
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(old)
+
+
+@pytest.fixture(scope="module")
+def blob():
+    s = Shape("blob_00", *make_shape("blob_00")[:2])
+    xyz = torch.tensor(s.verts_unit)
+    faces = torch.tensor(s.faces)
+    e = interior_edges(s.verts_unit, s.faces)
+    edges = {k: torch.as_tensor(v) for k, v in e.items()}
+    normals = torch.tensor(vertex_normals(s.verts_unit, s.faces))
+    return s, xyz, faces, edges, normals
+
+
+def random_rotations(n, rng):
+    q = torch.tensor(rng.normal(size=(n, 4)))
+    q = q / q.norm(dim=1, keepdim=True)
+    w, x, y, z = q.T
+    return torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], dim=1).reshape(n, 3, 3)
+
+
+def test_interior_edges_cover_a_closed_mesh(blob):
+    s, _, faces, edges, _ = blob
+    assert len(edges["a"]) == 3 * len(faces) // 2  # closed surface: every edge is interior
+    assert torch.all(edges["weight"] > 0)
+
+
+def test_primo_zero_for_rigid_motions_positive_otherwise(blob):
+    _, xyz, faces, edges, normals = blob
+    rng = np.random.default_rng(0)
+    nf = len(faces)
+    eye = torch.eye(3).expand(nf, 3, 3)
+    assert primo_energy(xyz, normals, eye, torch.zeros(nf, 3), edges).abs() < 1e-12
+    R = random_rotations(1, rng).expand(nf, 3, 3)
+    t = torch.tensor(rng.normal(size=3)).expand(nf, 3)
+    assert primo_energy(xyz, normals, R, t, edges).abs() < 1e-10
+    Rf = random_rotations(nf, rng)
+    assert primo_energy(xyz, normals, Rf, torch.zeros(nf, 3), edges) > 1.0
+    # a small per-face perturbation costs little, a large one much more
+    small = nearest_rotation(eye + 0.01 * torch.tensor(rng.normal(size=(nf, 3, 3))))
+    e_small = primo_energy(xyz, normals, small, torch.zeros(nf, 3), edges)
+    assert 0 < e_small < 1e-2 * primo_energy(xyz, normals, Rf, torch.zeros(nf, 3), edges)
+
+
+def test_procrustes_gives_rotations_and_finite_gradients():
+    rng = np.random.default_rng(1)
+    M = torch.tensor(rng.normal(size=(50, 3, 3)), requires_grad=True)
+    R = nearest_rotation(M)
+    eye = torch.eye(3).expand(50, 3, 3)
+    assert torch.allclose(R.transpose(1, 2) @ R, eye, atol=1e-10)
+    assert torch.allclose(torch.linalg.det(R), torch.ones(50), atol=1e-10)
+    # nearest: no other rotation is closer
+    others = random_rotations(50, rng)
+    assert torch.all(((R - M) ** 2).sum((1, 2)) <= ((others - M) ** 2).sum((1, 2)) + 1e-12)
+    # repeated singular values (identity, diag(2, 2, 1)) where the plain SVD backward is infinite
+    for base in (torch.eye(3), torch.diag(torch.tensor([2.0, 2.0, 1.0]))):
+        X = base.clone().requires_grad_(True)
+        (nearest_rotation(X[None]) * torch.tensor(rng.normal(size=(1, 3, 3)))).sum().backward()
+        assert torch.isfinite(X.grad).all()
+    assert torch.autograd.gradcheck(nearest_rotation, (torch.tensor(rng.normal(size=(4, 3, 3)), requires_grad=True),))
+
+
+def test_batched_fmap_solve_equals_per_row_least_squares():
+    rng = np.random.default_rng(2)
+    k, p, lam = 12, 40, 0.3
+    A1, A2 = torch.tensor(rng.normal(size=(k, p))), torch.tensor(rng.normal(size=(k, p)))
+    ev1, ev2 = torch.tensor(np.sort(rng.random(k)) * 5), torch.tensor(np.sort(rng.random(k)) * 5)
+    C = solve_fmap(A1, A2, ev1, ev2, lam)
+    for i in range(k):
+        # row i: min ||c A1 - a2_i||^2 + lam sum_j (ev2_i - ev1_j)^2 c_j^2, as one stacked least squares
+        D = torch.diag(torch.sqrt(lam * (ev2[i] - ev1) ** 2))
+        lhs = torch.cat([A1.T, D])
+        rhs = torch.cat([A2[i], torch.zeros(k)])
+        c = torch.linalg.lstsq(lhs, rhs[:, None]).solution[:, 0]
+        assert torch.allclose(C[i], c, atol=1e-9)
+    Cr = solve_fmap(A1, A2, ev1, ev2, 100.0, mask="resolvent")
+    assert Cr.shape == (k, k) and torch.isfinite(Cr).all() and not torch.allclose(Cr, C)
+
+
+def test_soft_maps_are_row_stochastic_and_sharpen_with_tau():
+    rng = np.random.default_rng(3)
+    q, r = torch.tensor(rng.normal(size=(30, 8))), torch.tensor(rng.normal(size=(40, 8)))
+    for sim in ("cosine", "inner"):
+        P = soft_map(q, r, 0.07, sim)
+        assert P.shape == (30, 40) and torch.allclose(P.sum(1), torch.ones(30)) and (P >= 0).all()
+    assert soft_map(q, r, 0.01).max(1).values.mean() > soft_map(q, r, 1.0).max(1).values.mean()
+    # a permutation soft map recovers the fmap of that permutation
+    evecs = torch.linalg.qr(torch.tensor(rng.normal(size=(40, 6)))).Q * np.sqrt(40)
+    perm = torch.tensor(rng.permutation(40))
+    Pi = torch.eye(40)[perm]
+    C = fmap_from_soft(Pi, evecs, evecs[perm], torch.full((40,), 1 / 40))
+    assert torch.allclose(C, torch.eye(6), atol=1e-10)
+
+
+def test_decoder_starts_near_rigid(blob):
+    s, xyz, faces, _, _ = blob
+    torch.manual_seed(0)
+    cfg = dict(SNK_DEFAULTS)
+    t = shape_tensors(pair_arrays(s, cfg), cfg, "cpu", torch.float64)
+    dec = PrismDecoder().double()
+    X3, R, _ = dec(t["xyz"], torch.zeros(512), t["ops"], t["faces"])
+    diameter = (xyz.max(0).values - xyz.min(0).values).norm()
+    assert (X3 - xyz).norm(dim=1).mean() < 0.05 * diameter  # at initialisation the source barely moves
+    angles = torch.arccos(((R.diagonal(dim1=1, dim2=2).sum(1) - 1) / 2).clamp(-1, 1))
+    assert angles.max() < 0.3
+
+
+def test_ablations_change_exactly_what_they_name():
+    from eval.matchers import get_matcher
+
+    for name, (override, _) in ABLATIONS.items():
+        cfg = get_matcher(name)["defaults"]
+        changed = {k for k in cfg if cfg[k] != SNK_DEFAULTS[k]}
+        assert changed == set(override), name
+    assert get_matcher("snk-no-primo")["defaults"]["w_primo"] == 0.0
