@@ -87,22 +87,29 @@ def face_gradient_operator(verts: np.ndarray, faces: np.ndarray) -> tuple[sp.csr
     return G, normals, double_area / 2
 
 
-def orientation_operator(f: np.ndarray, evecs: np.ndarray, G: sp.csr_matrix, normals: np.ndarray,
-                         areas: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Phi^T (g -> <n x grad f, grad g>) Phi (k x k): commutes with C12 when the map keeps orientation."""
-    nf = len(faces)
-    grad_f = (G @ f).reshape(nf, 3)
-    rot = np.cross(normals, grad_f)  # grad f turned by 90 degrees in each face's plane
-    grad_phi = (G @ evecs).reshape(nf, 3, -1)
-    per_face = np.einsum("fd,fdk->fk", rot, grad_phi)  # <n x grad f, grad phi_j> on each face
+def orientation_operators(descr: np.ndarray, evecs: np.ndarray, verts: np.ndarray, faces: np.ndarray) -> list[np.ndarray]:
+    """For each descriptor f, Phi^T (g -> <n x grad f, grad g>) Phi (k x k): these commute with C12
+    when the map keeps orientation (Ren et al. 2018)."""
+    G, normals, areas = face_gradient_operator(verts, faces)
+    nf, p, k = len(faces), descr.shape[1], evecs.shape[1]
+    grad_f = (G @ descr).reshape(nf, 3, p)
+    rot = np.cross(normals[:, :, None], grad_f, axis=1) * areas[:, None, None]  # grad f turned 90 degrees in-plane
+    grad_phi = (G @ evecs).reshape(nf, 3, k)
+    per_face = np.einsum("fdp,fdj->fpj", rot, grad_phi)  # area * <n x grad f_p, grad phi_j> per face
     phi_face = evecs[faces].mean(1)  # (F, k)
-    return phi_face.T @ (areas[:, None] * per_face)
+    ops = (phi_face.T @ per_face.reshape(nf, p * k)).reshape(k, p, k)
+    return [ops[:, i, :] for i in range(p)]
 
 
-def commutativity_hessian(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """H with x^T H x = ||C X - Y C||^2 for x = C (k2 x k1) in row-major order."""
-    k1, k2 = X.shape[0], Y.shape[0]
-    return np.kron(np.eye(k2), X @ X.T) - np.kron(Y, X) - np.kron(Y.T, X.T) + np.kron(Y.T @ Y, np.eye(k1))
+def commutativity_hessian(Xs: list[np.ndarray], Ys: list[np.ndarray]) -> np.ndarray:
+    """H with x^T H x = sum_f ||C X_f - Y_f C||^2 for x = C (k2 x k1) in row-major order."""
+    X, Y = np.stack(Xs), np.stack(Ys)
+    k1, k2 = X.shape[1], Y.shape[1]
+    XX = np.einsum("fij,fkj->ik", X, X)
+    YY = np.einsum("fji,fjk->ik", Y, Y)
+    YX = np.tensordot(Y, X, axes=(0, 0)).transpose(0, 2, 1, 3).reshape(k2 * k1, k2 * k1)  # sum_f Y_f (x) X_f
+    YtXt = YX.reshape(k2, k1, k2, k1).transpose(2, 3, 0, 1).reshape(k2 * k1, k2 * k1)  # sum_f Y_f^T (x) X_f^T
+    return np.kron(np.eye(k2), XX) - YX - YtXt + np.kron(YY, np.eye(k1))
 
 
 def fit_descriptor_fmap(descr1: np.ndarray, descr2: np.ndarray,
@@ -133,6 +140,6 @@ def fit_descriptor_fmap(descr1: np.ndarray, descr2: np.ndarray,
         terms.append((w_orient, list(zip(*orient_ops))))
     for w, ops in terms:
         if w and ops:
-            Ht = sum(commutativity_hessian(X, Y) for X, Y in ops)
+            Ht = commutativity_hessian([X for X, _ in ops], [Y for _, Y in ops])
             H += (w / (np.trace(Ht) / dim)) * Ht
     return np.linalg.solve(H, rhs).reshape(k2, k1)

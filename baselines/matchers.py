@@ -8,7 +8,7 @@ from scipy.spatial import cKDTree
 from eval.matchers import register, run_matcher, resolve_config
 
 from .descriptors import hks, normalise, wks
-from .fmaps import face_gradient_operator, fit_descriptor_fmap, fm_to_p2p, orientation_operator, p2p_to_fm, zoomout
+from .fmaps import fit_descriptor_fmap, fm_to_p2p, orientation_operators, p2p_to_fm, zoomout
 
 # Weights as in pyfmaps' README quick start (orientation term on: descriptors alone cannot tell left
 # from right); on 12 FAUST_r training pairs they gave 11.5 after ZoomOut against 20.2 with no
@@ -28,8 +28,8 @@ def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     d2 = normalise(fn(evals2[:kd], evecs2[:, :kd], cfg["n_descr"])[:, ::step], mass2)
     orient_ops = None
     if cfg["w_orient"]:
-        orient_ops = tuple([orientation_operator(f, ev[:, :k], *face_gradient_operator(s.verts_unit, s.faces), s.faces)
-                            for f in d.T] for s, d, ev in ((shape1, d1, evecs1), (shape2, d2, evecs2)))
+        orient_ops = tuple(orientation_operators(d, ev[:, :k], s.verts_unit, s.faces)
+                           for s, d, ev in ((shape1, d1, evecs1), (shape2, d2, evecs2)))
     C12 = fit_descriptor_fmap(d1, d2, evals1[:k], evecs1[:, :k], mass1, evals2[:k], evecs2[:, :k], mass2,
                               w_descr=cfg["w_descr"], w_lap=cfg["w_lap"], w_dcomm=cfg["w_dcomm"],
                               w_orient=cfg["w_orient"], orient_ops=orient_ops)

@@ -114,9 +114,15 @@ def methods():
     """List the registered methods and their options."""
     from .matchers import available
 
-    for name, m in sorted(available().items()):
+    matchers = available()
+    for name, m in sorted(matchers.items()):
         click.echo(f"{name}: {m['description']}")
-        click.echo("    " + ", ".join(f"{k}={v}" for k, v in m["defaults"].items()))
+        parent = matchers.get(name.split("-")[0]) if "-" in name else None
+        if parent and parent is not m and set(parent["defaults"]) == set(m["defaults"]):
+            diff = {k: v for k, v in m["defaults"].items() if parent["defaults"][k] != v}
+            click.echo(f"    as {name.split('-')[0]}, with " + ", ".join(f"{k}={v}" for k, v in diff.items()))
+        else:
+            click.echo("    " + ", ".join(f"{k}={v}" for k, v in m["defaults"].items()))
 
 
 @main.command()

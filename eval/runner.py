@@ -102,8 +102,23 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     spec = {"dataset": entry["name"], "rebuilt": bool(entry.get("rebuilt")), "method": method, "config": cfg,
             "geodesic": geodesic, "split": split, "pairs_kind": entry["pairs"]["kind"],
             "ground_truth": entry["ground_truth"]["kind"]}
+    helpers = helper_configs(cfg)
+    if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
+        spec["helpers"] = helpers
     return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
                    store.run_dir(store.results_root(out), spec), spec, notes)
+
+
+def helper_configs(cfg: dict) -> dict:
+    names = {cfg["start"]} if "start" in cfg else set()
+    if cfg.get("align") == "auto":
+        names.add("wks")
+    out = {}
+    for name in sorted(names):
+        sub = resolve_config(name)
+        out[name] = sub
+        out.update(helper_configs(sub))
+    return out
 
 
 def prepare_shape(entry: dict, root, name: str, geodesic: str) -> float:

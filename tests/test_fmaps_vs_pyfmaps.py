@@ -83,8 +83,8 @@ def test_descriptor_fit_is_the_minimum_of_its_energy(blob_pair):
             for f1, f2 in zip(d1.T, d2.T)]
     dim = k * k
     s_descr = k * np.sum(A * A) / dim
-    s_dcomm = sum(np.trace(fmaps.commutativity_hessian(X, Y)) for X, Y in mult) / dim
-    s_orient = sum(np.trace(fmaps.commutativity_hessian(X, Y)) for X, Y in zip(ops1, ops2)) / dim
+    s_dcomm = np.trace(fmaps.commutativity_hessian([X for X, _ in mult], [Y for _, Y in mult])) / dim
+    s_orient = np.trace(fmaps.commutativity_hessian(ops1, ops2)) / dim
 
     def energy(C):
         return (np.sum((C @ A - B) ** 2) / s_descr + 0.1 * np.sum(C**2 * lap) / lap.mean()
