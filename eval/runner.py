@@ -129,6 +129,16 @@ def prepare_shape(entry: dict, root, name: str, geodesic: str) -> float:
 
 
 def evaluate_pair(plan: RunPlan, pair) -> dict:
+    """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped."""
+    if store.read_row(store.row_path(plan.rdir, pair.id)) or not store.claim(plan.rdir, pair.id):
+        return {"pair_id": pair.id, "status": "elsewhere", "error": None, "mean_error_x100": None}
+    try:
+        return _evaluate_pair(plan, pair)
+    finally:
+        store.release(plan.rdir, pair.id)
+
+
+def _evaluate_pair(plan: RunPlan, pair) -> dict:
     """Run the matcher on one pair, score it, store the row; a failure is stored as a failed row."""
     row = {"pair_id": pair.id, "pair": [pair.a, pair.b], "shape1": pair.shape1, "shape2": pair.shape2,
            "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
@@ -206,10 +216,15 @@ def execute(plan: RunPlan, jobs: int = 1, retry_failed: bool = False, progress: 
                 bar.update()
         with tqdm(total=len(todo), desc=f"{plan.entry['name']}: {plan.method}", unit="pair", **bar_opts) as bar:
             tasks = (delayed(evaluate_pair)(plan, p) for p in todo)
+            elsewhere = 0
             for res in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks):
                 bar.update()
-                if res["status"] != "ok":
+                if res["status"] == "failed":
                     bar.write(f"pair {res['pair_id']} failed: {res['error']}", file=sys.stderr)
+                elsewhere += res["status"] == "elsewhere"
+            if elsewhere:
+                bar.write(f"{elsewhere} pairs were being computed by another run on {plan.rdir}; "
+                          "rerun to include them once it is done", file=sys.stderr)
     return summarise(plan)
 
 

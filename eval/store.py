@@ -9,6 +9,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import socket
+import time
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +55,50 @@ def finished_pairs(rdir: Path, retry_failed: bool = False) -> set[str]:
         if row and (row.get("status") == "ok" or (row.get("status") == "failed" and not retry_failed)):
             done.add(p.stem)
     return done
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def claim(rdir: Path, pair_id: str) -> bool:
+    """Take a pair for this process, so that concurrent runs on one results folder compute it once.
+
+    A claim left by a process that died on this host (a killed run) is stale and is taken over.
+    """
+    path = rdir / "pairs" / f"{pair_id}.claim"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    me = {"host": socket.gethostname(), "pid": os.getpid(), "time": time.time()}
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            owner = read_row(path) or {}
+            if owner.get("host") != me["host"] or _alive(int(owner.get("pid", -1))):
+                return False
+            try:  # stale: move it aside atomically, so one process alone takes over
+                os.rename(path, path.with_suffix(f".stale-{me['pid']}"))
+                os.unlink(path.with_suffix(f".stale-{me['pid']}"))
+            except FileNotFoundError:
+                return False
+            continue
+        with os.fdopen(fd, "w") as fh:
+            json.dump(me, fh)
+        return True
+    return False
+
+
+def release(rdir: Path, pair_id: str) -> None:
+    try:
+        os.unlink(rdir / "pairs" / f"{pair_id}.claim")
+    except FileNotFoundError:
+        pass
 
 
 def write_pair(rdir: Path, row: dict, arrays: dict[str, np.ndarray]) -> None:
