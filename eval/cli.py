@@ -49,9 +49,14 @@ def main():
 @click.option("--retry-failed", is_flag=True, help="Recompute pairs stored as failed.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON summary object as the last line.")
 @click.option("--no-plot", is_flag=True, help="Do not write the error-curve figure after the run.")
+@click.option("--timeout-per-pair", type=float, default=None, metavar="SECONDS",
+              help="Store a pair as failed when it runs longer (the run goes on).")
+@click.option("--max-memory", type=float, default=None, metavar="MB",
+              help="Store a pair as failed when its process's resident memory passes this (the run goes on).")
 @DATA_ROOT
 @OUT
-def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot, data_root, out):
+def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
+        timeout_per_pair, max_memory, data_root, out):
     """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
     from reports.plots import plot_curves
     from reports.tables import run_label
@@ -63,6 +68,7 @@ def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_faile
         plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, out, data_root, geodesic, split)
     except (DataError, KeyError) as exc:
         raise click.ClickException(str(exc).strip('"'))
+    plan.timeout_s, plan.max_mem_mb = timeout_per_pair, max_memory
     for note in plan.notes:
         click.echo(f"note: {note}", err=True)
     summary = execute(plan, jobs=jobs, retry_failed=retry_failed)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import signal
 import sys
 import threading
 import time
@@ -35,23 +36,59 @@ def rss_mb() -> float:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+class PairLimitExceeded(BaseException):
+    """A pair ran past --timeout-per-pair or --max-memory (a BaseException, so that no library's
+    `except Exception` retry loop swallows it)."""
+
+
 class PeakRSS:
-    """Highest resident memory of this process while the block runs (sampled every 5 ms)."""
+    """Highest resident memory of this process while the block runs (sampled every 5 ms), and the
+    per-pair limits: past `timeout_s` seconds or `max_mb` megabytes the block is interrupted.
+
+    The interruption is a signal to the main thread, so it lands between Python operations (a long
+    call into compiled code finishes first); elsewhere than the main thread the limits are not applied.
+    """
+
+    def __init__(self, timeout_s: float | None = None, max_mb: float | None = None):
+        self.timeout_s, self.max_mb = timeout_s, max_mb
+        self.reason = None
 
     def __enter__(self):
         self.start = self.peak = rss_mb()
+        self._armed = threading.current_thread() is threading.main_thread() and (self.timeout_s or self.max_mb)
+        if self._armed:
+            self._old = signal.signal(signal.SIGUSR1, self._interrupt)
+            self._old_alarm = signal.signal(signal.SIGALRM, self._on_alarm)
+            if self.timeout_s:
+                signal.setitimer(signal.ITIMER_REAL, self.timeout_s)
+        self._main = threading.main_thread().ident
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
         self._thread.start()
         return self
 
+    def _on_alarm(self, *_):
+        self.reason = f"exceeded the time limit of {self.timeout_s:g} s per pair (--timeout-per-pair)"
+        raise PairLimitExceeded(self.reason)
+
+    def _interrupt(self, *_):
+        raise PairLimitExceeded(self.reason)
+
     def _poll(self):
         while not self._stop.wait(0.005):
             self.peak = max(self.peak, rss_mb())
+            if self._armed and self.max_mb and self.peak > self.max_mb and self.reason is None:
+                self.reason = (f"exceeded the memory limit of {self.max_mb:g} MB per pair (--max-memory; "
+                               f"resident {self.peak:.0f} MB)")
+                signal.pthread_kill(self._main, signal.SIGUSR1)
 
     def __exit__(self, *exc):
         self._stop.set()
         self._thread.join()
+        if self._armed:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGUSR1, self._old)
+            signal.signal(signal.SIGALRM, self._old_alarm)
         self.peak = max(self.peak, rss_mb())
 
 
@@ -79,6 +116,8 @@ class RunPlan:
     rdir: Path
     spec: dict
     notes: list = field(default_factory=list)
+    timeout_s: float | None = None
+    max_mem_mb: float | None = None
 
 
 def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | None = None,
@@ -160,7 +199,7 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
             torch.manual_seed(seed)
         except ImportError:
             pass
-        with PeakRSS() as mem:
+        with PeakRSS(plan.timeout_s, plan.max_mem_mb) as mem:
             t1 = time.perf_counter()
             s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt) if "align" in plan.cfg else (s2, {})
             out = run_matcher(plan.method, s1, s2_in, plan.cfg)
@@ -186,7 +225,7 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
         if out.get("C12") is not None:
             arrays["C12"] = np.asarray(out["C12"], dtype=np.float32)
         arrays.update(out.get("arrays", {}))
-    except Exception as exc:  # one bad pair must not stop a benchmark of hundreds
+    except (Exception, PairLimitExceeded) as exc:  # one bad pair must not stop a benchmark of hundreds
         row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                     "traceback": traceback.format_exc(limit=8)})
         arrays = {}

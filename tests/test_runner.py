@@ -70,3 +70,18 @@ def test_default_run_beats_the_sanity_floor(tmp_path):
     assert summary["mean_error_x100"] < 6.0  # measured 4.72 for zoomout
     assert (tmp_path / "plots" / "curves_synthetic.png").is_file()
     assert np.isfinite(summary["auc"]) and summary["auc"] > 0.5
+
+
+def test_time_and_memory_limits_fail_the_pair_not_the_run(tmp_path):
+    plan = plan_run("synthetic", "zoomout", pairs=2, out=tmp_path / "t")
+    plan.timeout_s = 0.2
+    s = execute(plan, progress=False)
+    assert s["pairs_failed"] == 2 and s["pairs_ok"] == 0
+    assert all("time limit of 0.2 s" in r["error"] for r in store.load_rows(plan.rdir))
+    plan = plan_run("synthetic", "zoomout", pairs=2, out=tmp_path / "m")
+    plan.max_mem_mb = 1.0  # below any process's footprint: the guard must trip
+    s = execute(plan, progress=False)
+    assert s["pairs_failed"] == 2
+    assert all("memory limit of 1 MB" in r["error"] for r in store.load_rows(plan.rdir))
+    ok = execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path / "ok"), progress=False)
+    assert ok["pairs_ok"] == 2
