@@ -53,10 +53,14 @@ def main():
               help="Store a pair as failed when it runs longer (the run goes on).")
 @click.option("--max-memory", type=float, default=None, metavar="MB",
               help="Store a pair as failed when its process's resident memory passes this (the run goes on).")
+@click.option("--backend", type=click.Choice(["local", "dask", "dask-local"]), default="local", show_default=True,
+              help="local: joblib processes; dask: a Dask cluster (--scheduler); dask-local: a LocalCluster (--workers).")
+@click.option("--scheduler", default=None, help="Dask scheduler address for --backend dask, e.g. tcp://host:8786.")
+@click.option("--workers", type=int, default=2, show_default=True, help="LocalCluster workers for --backend dask-local.")
 @DATA_ROOT
 @OUT
 def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
-        timeout_per_pair, max_memory, data_root, out):
+        timeout_per_pair, max_memory, backend, scheduler, workers, data_root, out):
     """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
     from reports.plots import plot_curves
     from reports.tables import run_label
@@ -71,7 +75,7 @@ def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_faile
     plan.timeout_s, plan.max_mem_mb = timeout_per_pair, max_memory
     for note in plan.notes:
         click.echo(f"note: {note}", err=True)
-    summary = execute(plan, jobs=jobs, retry_failed=retry_failed)
+    summary = execute(plan, jobs=jobs, retry_failed=retry_failed, backend=backend, scheduler=scheduler, workers=workers)
     summary["label"] = run_label(plan.spec)
     _print_summary(summary)
     if not no_plot and summary["pairs_ok"]:

@@ -9,6 +9,7 @@ import sys
 import threading
 import time
 import traceback
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -167,8 +168,10 @@ def prepare_shape(entry: dict, root, name: str, geodesic: str) -> float:
     return shape.timings["geodesic_s"]
 
 
-def evaluate_pair(plan: RunPlan, pair) -> dict:
+def evaluate_pair(plan: RunPlan, pair, quiet: bool = False) -> dict:
     """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped."""
+    if quiet:
+        os.environ["SNK_BENCH_QUIET"] = "1"  # no per-iteration bars from workers
     if store.read_row(store.row_path(plan.rdir, pair.id)) or not store.claim(plan.rdir, pair.id):
         return {"pair_id": pair.id, "status": "elsewhere", "error": None, "mean_error_x100": None}
     try:
@@ -234,44 +237,83 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
     return {k: row.get(k) for k in ("pair_id", "status", "error", "mean_error_x100")}
 
 
-def execute(plan: RunPlan, jobs: int = 1, retry_failed: bool = False, progress: bool = True) -> dict:
-    """Run every unfinished pair of the plan, then summarise all of its stored rows."""
-    from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
+BACKENDS = ("local", "dask", "dask-local")
 
+
+@contextmanager
+def parallel_backend(backend: str = "local", scheduler: str | None = None, workers: int = 2):
+    """joblib's processes here, or joblib's dask backend on a cluster (an address) or a LocalCluster."""
+    if backend == "local":
+        yield
+        return
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise RuntimeError("the dask backends need dask.distributed: pip install 'snk-bench[dask]'") from None
+    from joblib import parallel_config
+
+    cluster = None
+    if backend == "dask-local":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        if not scheduler:
+            raise ValueError("--backend dask needs --scheduler ADDRESS (for example tcp://10.0.0.5:8786)")
+        client = Client(scheduler)
+    try:
+        with parallel_config(backend="dask"):
+            yield
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def execute(plan: RunPlan, jobs: int = 1, retry_failed: bool = False, progress: bool = True,
+            backend: str = "local", scheduler: str | None = None, workers: int = 2) -> dict:
+    """Run every unfinished pair of the plan, then summarise all of its stored rows."""
     store.write_spec(plan.rdir, plan.spec)
     done = store.finished_pairs(plan.rdir, retry_failed)
     todo = [p for p in plan.pairs if p.id not in done]
-    n_jobs = max(1, min(jobs, len(todo))) if todo else 1
-    bar_opts = {"disable": not progress, "file": sys.stderr, "dynamic_ncols": True}
     if todo:
-        targets = sorted({p.shape1 for p in todo})
-        geo_fail = {}
-        with tqdm(total=len(targets), desc=f"{plan.entry['name']}: geodesics ({plan.geodesic})", unit="shape", **bar_opts) as bar:
-            tasks = (delayed(_safe_prepare)(plan.entry, plan.root, t, plan.geodesic) for t in targets)
-            for name, err in Parallel(n_jobs=min(n_jobs, len(targets)), return_as="generator_unordered")(tasks):
-                if err:
-                    geo_fail[name] = err
-                bar.update()
-        with tqdm(total=len(todo), desc=f"{plan.entry['name']}: {plan.method}", unit="pair", **bar_opts) as bar:
-            tasks = (delayed(evaluate_pair)(plan, p) for p in todo)
-            elsewhere = 0
-            for res in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks):
-                bar.update()
-                if res["status"] == "failed":
-                    bar.write(f"pair {res['pair_id']} failed: {res['error']}", file=sys.stderr)
-                elsewhere += res["status"] == "elsewhere"
-            if elsewhere:
-                bar.write(f"{elsewhere} pairs were being computed by another run on {plan.rdir}; "
-                          "rerun to include them once it is done", file=sys.stderr)
+        with parallel_backend(backend, scheduler, workers):
+            _run_pairs(plan, todo, jobs if backend == "local" else -1, progress, backend != "local")
     return summarise(plan)
+
+
+def _run_pairs(plan: RunPlan, todo: list, jobs: int, progress: bool, distributed: bool) -> None:
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    n_jobs = -1 if jobs == -1 else max(1, min(jobs, len(todo)))
+    gen = "generator_unordered"
+    bar_opts = {"disable": not progress, "file": sys.stderr, "dynamic_ncols": True}
+    targets = sorted({p.shape1 for p in todo})
+    with tqdm(total=len(targets), desc=f"{plan.entry['name']}: geodesics ({plan.geodesic})", unit="shape", **bar_opts) as bar:
+        tasks = (delayed(_safe_prepare)(plan.entry, plan.root, t, plan.geodesic) for t in targets)
+        for _ in Parallel(n_jobs=n_jobs if n_jobs == -1 else min(n_jobs, len(targets)), return_as=gen)(tasks):
+            bar.update()  # a shape that fails here fails its pairs below, each with the error
+    with tqdm(total=len(todo), desc=f"{plan.entry['name']}: {plan.method}", unit="pair", **bar_opts) as bar:
+        tasks = (delayed(evaluate_pair)(plan, p, distributed) for p in todo)
+        elsewhere = 0
+        for res in Parallel(n_jobs=n_jobs, return_as=gen)(tasks):
+            bar.update()
+            if res["status"] == "failed":
+                bar.write(f"pair {res['pair_id']} failed: {res['error']}", file=sys.stderr)
+            elsewhere += res["status"] == "elsewhere"
+        if elsewhere:
+            bar.write(f"{elsewhere} pairs were being computed by another run on {plan.rdir}; "
+                      "rerun to include them once it is done", file=sys.stderr)
 
 
 def _safe_prepare(entry, root, name, geodesic):
     try:
         prepare_shape(entry, root, name, geodesic)
         return name, None
-    except Exception as exc:  # reported per pair when the pair runs
+    except Exception as exc:  # reported per pair, with the file, when the pair runs
         return name, str(exc)
 
 
