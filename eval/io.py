@@ -13,7 +13,7 @@ class DataError(ValueError):
     """Bad or missing input data; the message names the file and what is wrong with it."""
 
 
-def check_mesh(verts: np.ndarray, faces: np.ndarray, source: str) -> None:
+def check_mesh(verts: np.ndarray, faces: np.ndarray, source: str, one_component: bool = True) -> None:
     """Reject meshes no matcher or metric can use; `source` names the file in the message."""
     if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) < 4:
         raise DataError(f"{source}: expected at least 4 vertices with 3 coordinates, got array of shape {verts.shape}")
@@ -28,11 +28,27 @@ def check_mesh(verts: np.ndarray, faces: np.ndarray, source: str) -> None:
     if len(unused):
         raise DataError(f"{source}: {len(unused)} vertices belong to no face (first: vertex {int(unused[0])}); "
                         "remove them and their ground-truth entries before use")
+    n_comp, share = components(len(verts), faces) if one_component else (1, 1.0)
+    if n_comp > 1:
+        raise DataError(f"{source}: the mesh has {n_comp} connected components (the largest holds {share:.1%} of the "
+                        "vertices); geodesic errors need one connected surface, so keep the largest component "
+                        "and remap its ground truth")
     e1 = verts[faces[:, 1]] - verts[faces[:, 0]]
     e2 = verts[faces[:, 2]] - verts[faces[:, 0]]
     area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
     if not area.sum() > 0:
         raise DataError(f"{source}: the mesh has zero total area")
+
+
+def components(n: int, faces: np.ndarray) -> tuple[int, float]:
+    """Number of edge-connected components and the share of vertices in the largest."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    G = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    k, labels = connected_components(G, directed=False)
+    return k, np.bincount(labels).max() / n
 
 
 def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +94,7 @@ def read_index_file(path: str | Path, n_verts: int, expected_len: int | None = N
     return idx
 
 
-def read_shrec_mat(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def read_shrec_mat(path: str | Path, one_component: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertices, 0-based faces and the 0-based SMPL template matches from a SHREC'19 `.mat` file."""
     import scipy.io
 
@@ -93,7 +109,7 @@ def read_shrec_mat(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
         smpl = np.asarray(mat["smpl_matches"], dtype=np.int64).ravel() - 1
     except Exception as exc:
         raise DataError(f"{path}: cannot read SHREC'19 shape ({type(exc).__name__}: {exc})") from None
-    check_mesh(verts, faces, str(path))
+    check_mesh(verts, faces, str(path), one_component)
     if smpl.min() < 0 or smpl.max() >= len(verts):
         raise DataError(f"{path}: smpl_matches must lie in 1..{len(verts)}")
     return verts, faces, smpl

@@ -60,9 +60,14 @@ class Shape:
             raise ValueError(f"unknown geodesic solver {solver!r}; choose from {', '.join(GEODESIC_SOLVERS)}")
         src = np.unique(np.asarray(sources, dtype=np.int64))
         key = self.key + "-" + solver + "-" + content_key(src)
-        arrays, meta = cached("geodesics", key,
-                              lambda: {"rows": geodesic_rows(self.verts, self.faces, src, solver) / np.float32(np.sqrt(self.area))},
-                              expect={"rows": (len(src), self.n)})
+        def compute():
+            try:
+                rows = geodesic_rows(self.verts, self.faces, src, solver)
+            except DataError as exc:
+                raise DataError(f"{self.source or self.name}: {exc}") from None
+            return {"rows": rows / np.float32(np.sqrt(self.area))}
+
+        arrays, meta = cached("geodesics", key, compute, expect={"rows": (len(src), self.n)})
         self.timings["geodesic_s"] = meta["seconds"]
         return src, arrays["rows"]
 

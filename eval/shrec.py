@@ -50,7 +50,7 @@ def decimate(verts: np.ndarray, faces: np.ndarray, target_verts: int) -> tuple[n
 
 def rebuild_shape(src: Path, name: str, dest: Path, target_verts: int) -> dict:
     """Decimate one shape; write its OFF and template truth; return maps between old and new vertices."""
-    verts, faces, smpl = read_shrec_mat(src / "mat" / f"{name}.mat")
+    verts, faces, smpl = read_shrec_mat(src / "mat" / f"{name}.mat", one_component=False)  # largest kept below
     new_v, new_f = decimate(verts, faces, target_verts)
     check_mesh(new_v, new_f, f"{FOLDER}/off/{name}.off (rebuilt from {name}.mat)")
     _, old_of_new = cKDTree(verts).query(new_v)  # the original vertex each new vertex stands for
