@@ -11,11 +11,29 @@ from __future__ import annotations
 
 import importlib
 import json
+from pathlib import Path
 from typing import Callable
 
 MATCHERS: dict[str, dict] = {}
 # Modules that register matchers when imported; SNK registers itself from snk.matcher.
 PROVIDERS = ("baselines.matchers", "snk.matcher")
+
+
+# A per-pair scratch folder the runner sets while a matcher runs (None outside a run). Matchers keep
+# resumable state there (SNK's checkpoints); the runner removes it once the pair's row is stored.
+_scratch: Path | None = None
+
+
+def scratch_file(name: str) -> Path | None:
+    if _scratch is None:
+        return None
+    _scratch.mkdir(parents=True, exist_ok=True)
+    return _scratch / name
+
+
+def set_scratch(path: Path | None) -> None:
+    global _scratch
+    _scratch = path
 
 
 def register(name: str, defaults: dict, description: str = "") -> Callable:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import shutil
 import signal
 import sys
 import threading
@@ -21,7 +22,7 @@ from protocols import get_protocol
 from . import datasets as ds
 from . import store
 from .align import align_source
-from .matchers import resolve_config, run_matcher
+from .matchers import resolve_config, run_matcher, set_scratch
 from .metrics import pair_errors, pair_summary, run_summary
 
 PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
@@ -205,7 +206,11 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
         with PeakRSS(plan.timeout_s, plan.max_mem_mb) as mem:
             t1 = time.perf_counter()
             s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt) if "align" in plan.cfg else (s2, {})
-            out = run_matcher(plan.method, s1, s2_in, plan.cfg)
+            set_scratch(plan.rdir / "pairs" / f"{pair.id}.work")
+            try:
+                out = run_matcher(plan.method, s1, s2_in, plan.cfg)
+            finally:
+                set_scratch(None)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}
         # Spectral operators count as preprocessing at the cost they had when computed, cached or not.
@@ -234,6 +239,8 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
         arrays = {}
     row["finished"] = time.time()
     store.write_pair(plan.rdir, row, arrays)
+    if row["status"] == "ok":
+        shutil.rmtree(plan.rdir / "pairs" / f"{pair.id}.work", ignore_errors=True)
     return {k: row.get(k) for k in ("pair_id", "status", "error", "mean_error_x100")}
 
 

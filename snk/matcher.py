@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from baselines.descriptors import hks, wks
 from baselines.fmaps import fm_to_p2p, p2p_to_fm, zoomout
-from eval.matchers import register
+from eval.matchers import register, scratch_file
 
 from .geometry import gradient_operators, interior_edges, vertex_normals
 from .optimize import fit_pair
@@ -69,7 +69,7 @@ def match_snk(shape1, shape2, cfg: dict) -> dict:
     t0 = time.perf_counter()
     a1, a2 = pair_arrays(shape1, cfg), pair_arrays(shape2, cfg)
     geometry_s = time.perf_counter() - t0
-    fit = fit_pair(a1, a2, cfg)
+    fit = fit_pair(a1, a2, cfg, checkpoint=scratch_file("snk-checkpoint.pt"))
     t1 = time.perf_counter()
     _, evecs1, _ = shape1.spectral(max(cfg["zoomout_final"], cfg["k"]))
     _, evecs2, mass2 = shape2.spectral(max(cfg["zoomout_final"], cfg["k"]))

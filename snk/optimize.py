@@ -95,6 +95,13 @@ def _nothing(_name):
     yield
 
 
+def _save(path, obj) -> None:
+    """Atomic torch.save: a checkpoint is never half written."""
+    tmp = f"{path}.tmp-{os.getpid()}"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
 def reduce(x: torch.Tensor, how: str) -> torch.Tensor:
     return x.mean() if how == "mean" else x.sum()
 
@@ -144,8 +151,14 @@ def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=_nothing) -> tup
     return total, terms, {"X3": X3, "C12": C12, "C21": C21}
 
 
-def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None, timers: Timers | None = None) -> dict:
-    """Optimise the networks on one pair; returns the lowest-loss outputs and the loss curves."""
+def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None, timers: Timers | None = None,
+             checkpoint: str | os.PathLike | None = None, checkpoint_every: int = 25) -> dict:
+    """Optimise the networks on one pair; returns the lowest-loss outputs and the loss curves.
+
+    With `checkpoint`, the whole state (networks, optimiser, random generators, curves, best outputs)
+    is saved there every `checkpoint_every` iterations, and a run that finds a checkpoint of the same
+    configuration continues from it: an interrupted hour-long pair loses at most those iterations.
+    """
     from tqdm.auto import tqdm
 
     device = torch.device(cfg["device"])
@@ -160,14 +173,26 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
     setup_s = time.perf_counter() - t0
     if progress is None:
         progress = os.environ.get("SNK_BENCH_QUIET") != "1"
-    curves = {name: [] for name in ("total", *LOSS_TERMS)}
-    best = {"loss": float("inf"), "iteration": -1}
-    since_best = 0
-    timer = timers if timers is not None else _nothing
+    state = {"curves": {name: [] for name in ("total", *LOSS_TERMS)}, "best": {"loss": float("inf"), "iteration": -1},
+             "since_best": 0, "next": 0, "loop_s": 0.0}
+    ckpt_cfg = {k: v for k, v in cfg.items() if k not in ("device", "iterations")}  # a larger budget continues
+    if checkpoint and os.path.isfile(checkpoint):
+        saved = torch.load(checkpoint, map_location=device, weights_only=False)
+        if saved.get("cfg") == ckpt_cfg:
+            nets.load_state_dict(saved["nets"])
+            opt.load_state_dict(saved["opt"])
+            torch.set_rng_state(saved["torch_rng"])
+            np.random.set_state(saved["numpy_rng"])
+            state = saved["state"]
+    curves, timer = state["curves"], (timers if timers is not None else _nothing)
     t_loop = time.perf_counter()
-    bar = tqdm(range(cfg["iterations"]), desc="snk", unit="it", leave=False, disable=not progress)
-    it = -1
+    bar = tqdm(range(state["next"], cfg["iterations"]), desc="snk", unit="it", leave=False, disable=not progress,
+               initial=state["next"], total=cfg["iterations"])
+    it = state["next"] - 1
+    stopped = state["since_best"] >= cfg["patience"]
     for it in bar:
+        if stopped:
+            break
         opt.zero_grad(set_to_none=True)
         loss, terms, out = forward(nets, s1, s2, cfg, timer)
         with timer("backward"):
@@ -180,19 +205,27 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
         curves["total"].append(value)
         for name in LOSS_TERMS:
             curves[name].append(float(terms[name].detach()) if name in terms else None)
-        if value < best["loss"]:
-            best = {"loss": value, "iteration": it, "X3": out["X3"].detach().cpu().numpy(),
-                    "C12": out["C12"].detach().cpu().numpy()}
-            since_best = 0
+        if value < state["best"]["loss"]:
+            state["best"] = {"loss": value, "iteration": it, "X3": out["X3"].detach().cpu().numpy(),
+                             "C12": out["C12"].detach().cpu().numpy()}
+            state["since_best"] = 0
         else:
-            since_best += 1
+            state["since_best"] += 1
         if it % 10 == 0:
-            bar.set_postfix(loss=f"{value:.4g}", best=best["iteration"])
-        if since_best >= cfg["patience"]:
+            bar.set_postfix(loss=f"{value:.4g}", best=state["best"]["iteration"])
+        stopped = state["since_best"] >= cfg["patience"]
+        if checkpoint and ((it + 1) % checkpoint_every == 0 or stopped or it + 1 == cfg["iterations"]):
+            state["next"] = it + 1
+            state["loop_s_total"] = state["loop_s"] + time.perf_counter() - t_loop
+            _save(checkpoint, {"cfg": ckpt_cfg, "nets": nets.state_dict(), "opt": opt.state_dict(),
+                               "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(),
+                               "state": {**state, "loop_s": state["loop_s_total"]}})
+        if stopped:
             break
+    best = state["best"]
     bar.close()
-    loop_s = time.perf_counter() - t_loop
-    iterations = it + 1
+    loop_s = state["loop_s"] + time.perf_counter() - t_loop
+    iterations = len(curves["total"])
     info = {"iterations": iterations, "best_iteration": best["iteration"], "best_loss": best["loss"],
             "seconds_per_iteration": loop_s / max(iterations, 1), "setup_s": setup_s, "loop_s": loop_s,
             "device": str(device), "loss_curve": {k: v for k, v in curves.items() if any(x is not None for x in v)}}

@@ -23,3 +23,39 @@ def test_snk_reduces_loss_and_matches_well(tmp_path):
     X3 = store.load_arrays(plan.rdir, row["pair_id"])["X3"]
     assert X3.shape == (row["n2"], 3)
     assert row["align"] == "none"  # the synthetic set is pre-aligned, so the protocol default is none
+
+
+def test_checkpoint_resume_gives_the_uninterrupted_result(tmp_path):
+    """An SNK pair stopped part-way continues from its checkpoint to the same outputs."""
+    import numpy as np
+
+    from eval.matchers import resolve_config
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+    from snk.matcher import pair_arrays
+
+    s1, s2 = (Shape(n, *make_shape(n)[:2]) for n in ("blob_00", "blob_02"))
+    cfg = resolve_config("snk", {"iterations": 12, "align": "none", "width": 32, "decoder_width": 32})
+    a1, a2 = pair_arrays(s1, cfg), pair_arrays(s2, cfg)
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # multi-threaded reductions are not bitwise repeatable
+    try:
+        _compare_resume(a1, a2, cfg, tmp_path)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _compare_resume(a1, a2, cfg, tmp_path):
+    import numpy as np
+
+    from snk.optimize import fit_pair
+
+    whole = fit_pair(a1, a2, cfg, progress=False)
+    ckpt = tmp_path / "snk.pt"
+    fit_pair(a1, a2, {**cfg, "iterations": 7}, progress=False, checkpoint=ckpt, checkpoint_every=3)  # "killed" after 7
+    resumed = fit_pair(a1, a2, cfg, progress=False, checkpoint=ckpt, checkpoint_every=3)
+    assert resumed["info"]["iterations"] == 12
+    np.testing.assert_allclose(resumed["info"]["loss_curve"]["total"], whole["info"]["loss_curve"]["total"], rtol=1e-5)
+    np.testing.assert_allclose(resumed["X3"], whole["X3"], atol=1e-5)
