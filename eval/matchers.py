@@ -16,7 +16,7 @@ from typing import Callable
 
 MATCHERS: dict[str, dict] = {}
 # Modules that register matchers when imported; SNK registers itself from snk.matcher.
-PROVIDERS = ("baselines.matchers", "snk.matcher")
+PROVIDERS = ("baselines.matchers", "baselines.peers", "snk.matcher")
 
 
 # A per-pair scratch folder the runner sets while a matcher runs (None outside a run). Matchers keep
@@ -36,9 +36,10 @@ def set_scratch(path: Path | None) -> None:
     _scratch = path
 
 
-def register(name: str, defaults: dict, description: str = "") -> Callable:
+def register(name: str, defaults: dict, description: str = "", kind: str = "ours") -> Callable:
+    """`kind`: "ours" for this project's implementations, "peer" for wrapped outside implementations."""
     def deco(fn: Callable) -> Callable:
-        MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description}
+        MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description, "kind": kind}
         return fn
     return deco
 

@@ -30,6 +30,14 @@ def run_label(spec: dict) -> str:
     return label
 
 
+def measured_kind(method: str) -> str:
+    """'measured' for our implementations, 'measured (peer)' for wrapped outside ones."""
+    try:
+        return "measured (peer)" if get_matcher(method).get("kind") == "peer" else "measured"
+    except KeyError:
+        return "measured"
+
+
 def dataset_label(name: str, rebuilt: bool) -> str:
     return f"{name} (rebuilt)" if rebuilt and "rebuilt" not in name else name
 
@@ -62,7 +70,7 @@ def collect_runs(out: Path) -> pd.DataFrame:
         flips = [r.get("mean_error_flip_x100") for r in ok]
         records.append({
             "dataset": dataset_label(spec["dataset"], spec.get("rebuilt", False)),
-            "method": run_label(spec), "kind": "measured", "run": rdir.name, "path": str(rdir),
+            "method": run_label(spec), "kind": measured_kind(spec["method"]), "run": rdir.name, "path": str(rdir),
             "pairs": len(ok), "pairs_total": n_total, "failed": sum(r.get("status") == "failed" for r in rows),
             "mean_error_x100": float(100 * allerr.mean()) if len(allerr) else np.nan,
             "median_error_x100": float(100 * np.median(allerr)) if len(allerr) else np.nan,
@@ -102,7 +110,7 @@ def leaderboard(out: Path, with_quoted: bool = True) -> tuple[pd.DataFrame, pd.D
 
 
 def _kind_order(kind: str) -> int:
-    return 0 if kind == "measured" else 1
+    return 0 if kind == "measured" else 1 if kind.startswith("measured") else 2
 
 
 def _fmt(v, digits=2) -> str:
@@ -154,7 +162,8 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True) -> str:
     if fmt == "json":
         return json.dumps({"leaderboard": json.loads(wide.to_json(orient="records")),
                            "runs": json.loads(runs.to_json(orient="records"))}, indent=1)
-    cap = "Mean geodesic error x100 (Princeton protocol, lower is better); quoted rows are the papers' numbers, not measured here"
+    cap = ("Mean geodesic error x100 (Princeton protocol, lower is better); quoted rows are the papers' numbers, not measured "
+           "here (their SHREC19_r column is the literature's remeshed copy, shown beside our rebuilt one)")
     if fmt == "tex":
         return to_latex(wide, cap) + "\n\n" + to_latex(det, "Measured runs: error, AUC, pairs evaluated, runtime")
     return (f"## Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n\n## Measured runs\n\n"

@@ -27,3 +27,14 @@ def test_plot_writes_png_and_pdf(tmp_path):
     execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path), progress=False)
     paths = plot_curves(tmp_path, tmp_path / "plots")
     assert {p.suffix for p in paths} == {".png", ".pdf"} and all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_peer_rows_are_measured_and_marked(tmp_path):
+    import pytest
+
+    pytest.importorskip("pyFM", reason="pyfmaps is a test extra")
+    s = execute(plan_run("synthetic", "pyfm-wks", pairs=2, out=tmp_path), progress=False)
+    assert s["pairs_ok"] == 2 and s["mean_error_x100"] < 10
+    execute(plan_run("synthetic", "wks", pairs=2, out=tmp_path), progress=False)
+    md = render(tmp_path, "md")
+    assert "| measured (peer) | pyfm-wks |" in md and "| measured | wks |" in md and "quoted: SNK paper" in md
