@@ -174,6 +174,29 @@ def plot(dsets, dest, t_max, out):
 
 
 @main.command()
+@click.option("--dataset", "-d", required=True)
+@click.option("--method", "-m", required=True)
+@click.option("--pair", required=True, help="A,B as the protocol lists it (stored by an earlier run).")
+@click.option("--output", "-o", type=click.Path(dir_okay=False), default=None,
+              help="PNG to write (default: <out>/pictures/<dataset>_<method>_<A>_<B>.png).")
+@DATA_ROOT
+@OUT
+def show(dataset, method, pair, output, data_root, out):
+    """Picture of a stored map: colour transfer, per-point error, and SNK's deformed source."""
+    from reports.pictures import render_pair
+
+    from .store import results_root
+
+    root = results_root(out)
+    dest = Path(output) if output else root / "pictures" / f"{dataset}_{method}_{pair.replace(',', '_')}.png"
+    try:
+        path = render_pair(root, dataset, method, pair, dest, data_root)
+    except (FileNotFoundError, RuntimeError, DataError, KeyError) as exc:
+        raise click.ClickException(str(exc).strip('"'))
+    click.echo(str(path))
+
+
+@main.command()
 @click.argument("dataset", type=click.Choice(["shrec19"], case_sensitive=False))
 @click.option("--dest", type=click.Path(file_okay=False), default=None,
               help="Output folder (default: $SNK_BENCH_PREPARED/SHREC19_r_rebuilt, $SNK_BENCH_PREPARED defaulting to <cache>/prepared).")

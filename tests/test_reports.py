@@ -38,3 +38,22 @@ def test_peer_rows_are_measured_and_marked(tmp_path):
     execute(plan_run("synthetic", "wks", pairs=2, out=tmp_path), progress=False)
     md = render(tmp_path, "md")
     assert "| measured (peer) | pyfm-wks |" in md and "| measured | wks |" in md and "quoted: SNK paper" in md
+
+
+def test_show_renders_a_stored_pair(tmp_path):
+    import matplotlib.image as mpimg
+    from click.testing import CliRunner
+
+    from eval.cli import main
+
+    execute(plan_run("synthetic", "nn-xyz", pair="blob_00,blob_03", out=tmp_path), progress=False)
+    dest = tmp_path / "pic.png"
+    res = CliRunner().invoke(main, ["show", "-d", "synthetic", "-m", "nn-xyz", "--pair", "blob_00,blob_03",
+                                    "--out", str(tmp_path), "-o", str(dest)])
+    assert res.exit_code == 0, res.output
+    img = mpimg.imread(dest)
+    assert img.shape[1] > 2 * img.shape[0]  # three panels side by side
+    assert img[..., :3].std() > 0.05  # not a blank canvas
+    missing = CliRunner().invoke(main, ["show", "-d", "synthetic", "-m", "nn-xyz", "--pair", "blob_01,blob_02",
+                                        "--out", str(tmp_path)])
+    assert missing.exit_code != 0 and "not stored" in missing.output
