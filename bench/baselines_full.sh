@@ -10,5 +10,5 @@ for dataset in faust scape smal shrec19; do
     snk-bench run --dataset "$dataset" --method "$method" --jobs "$jobs" --out "$out" --no-plot --retry-failed --json | tail -n 1
   done
 done
-snk-bench report --out "$out" --output "$out/leaderboard.md"
+snk-bench report --results "$out" --out "$out/leaderboard.md"
 snk-bench plot --out "$out"

@@ -136,17 +136,28 @@ def methods():
 
 
 @main.command()
-@click.option("--format", "fmt", type=click.Choice(["md", "tex", "csv", "json"]), default="md", show_default=True)
-@click.option("--output", "-o", type=click.Path(dir_okay=False), default=None, help="Write to a file instead of stdout.")
+@click.option("--format", "fmt", type=click.Choice(["md", "tex", "csv", "json", "html"]), default="md", show_default=True)
+@click.option("--out", "-o", "output", type=click.Path(), default=None,
+              help="Where to write: a file (md, tex, csv, json; default stdout) or a folder (html; default ./snk-report).")
+@click.option("--results", type=click.Path(file_okay=False), default=None,
+              help="Results folder to read (default: $SNK_BENCH_RESULTS or ./snk-results).")
 @click.option("--no-quoted", is_flag=True, help="Leave out the papers' quoted numbers.")
-@OUT
-def report(fmt, output, no_quoted, out):
+@click.option("--no-gallery", is_flag=True, help="html: leave out the pictures of best, median and worst pairs.")
+@DATA_ROOT
+def report(fmt, output, results, no_quoted, no_gallery, data_root):
     """Leaderboard from stored rows only: methods x datasets, with quoted published rows marked as quoted."""
-    from reports.tables import render
-
     from .store import results_root
 
-    text = render(results_root(out), fmt, with_quoted=not no_quoted)
+    root = results_root(results)
+    if fmt == "html":
+        from reports.html import write_html
+
+        path = write_html(root, Path(output or "snk-report"), gallery=not no_gallery, data_root=data_root)
+        click.echo(f"wrote {path}")
+        return
+    from reports.tables import render
+
+    text = render(root, fmt, with_quoted=not no_quoted)
     if output:
         Path(output).write_text(text)
         click.echo(f"wrote {output}")

@@ -53,14 +53,15 @@ def find_run(out: Path, dataset: str, method: str) -> Path:
     return runs[-1].parent
 
 
-def render_pair(out: Path, dataset: str, method: str, pair: str, dest: Path, data_root: str | None = None) -> Path:
-    """Write a PNG of one stored pair's map; nothing is recomputed but the meshes' loading."""
+def render_pair(out: Path, dataset: str, method: str, pair: str, dest: Path, data_root: str | None = None,
+                rdir: Path | None = None) -> Path:
+    """Write a PNG of one stored pair's map (of `rdir`, else the newest run); only the meshes are loaded."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rdir = find_run(out, dataset, method)
+    rdir = rdir or find_run(out, dataset, method)
     a, _, b = pair.partition(",")
     row = store.read_row(store.row_path(rdir, f"{a}__{b}")) or store.read_row(store.row_path(rdir, f"{b}__{a}"))
     if row is None:

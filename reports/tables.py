@@ -90,7 +90,7 @@ def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
     q = pd.read_csv(PUBLISHED)
     q["dataset"] = q["dataset"].map(lambda d: dataset_label(QUOTED_DATASET.get(d, d), d in QUOTED_DATASET))
     q = q.rename(columns={"mean_geodesic_error_x100": "mean_error_x100"})
-    q["kind"] = "quoted: " + q["source"]
+    q["kind"] = "quoted: " + q["source"].str.replace(r" tables? \d+", "", regex=True)
     q["method"] = q["method"] + " (" + q["family"] + ")"
     if datasets is not None:
         q = q[q["dataset"].isin(datasets)]

@@ -14,7 +14,7 @@ def test_report_formats_from_stored_rows(tmp_path):
         execute(plan_run("synthetic", method, pairs=3, out=tmp_path), progress=False)
     md = render(tmp_path, "md")
     assert "| measured | nn-xyz |" in md and "| measured | wks |" in md
-    assert "quoted: SNK paper table" in md  # the paper's rows, marked
+    assert "quoted: SNK paper" in md  # the paper's rows, marked
     data = json.loads(render(tmp_path, "json"))
     measured = [r for r in data["runs"] if r["dataset"] == "synthetic"]
     assert {r["method"] for r in measured} == {"nn-xyz", "wks"} and all(r["pairs"] == 3 for r in measured)
