@@ -76,3 +76,17 @@ def test_unknown_dataset_and_method_are_clear():
         plan_run("synthetic", "no-such-method")
     with pytest.raises(KeyError, match="has no option 'bogus'"):
         plan_run("synthetic", "wks", sets={"bogus": 1})
+
+
+def test_datasets_listing_reports_broken_files(tiny_dataset):
+    from click.testing import CliRunner
+
+    from eval.cli import main
+
+    (tiny_dataset / "TINY" / "off" / "blob_01.off").write_text("OFF\n3 1 0\n")
+    (tiny_dataset / "TINY" / "corres" / "extra.vts").write_text("1\n")
+    res = CliRunner().invoke(main, ["datasets", "--check", "--data-root", str(tiny_dataset)])
+    assert res.exit_code == 0, res.output
+    tiny = res.output.split("- TINY")[1].split("\n- ")[0]
+    assert "3 shapes" in tiny and "3 test pairs" in tiny
+    assert "extra.vts" in tiny and "blob_01.off" in tiny
