@@ -67,7 +67,7 @@ def test_default_run_beats_the_sanity_floor(tmp_path):
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output.strip().splitlines()[-1])
     assert summary["dataset"] == "synthetic" and summary["pairs_ok"] == 15
-    assert summary["mean_error_x100"] < 6.0  # measured 4.72 for zoomout
+    assert summary["mean_error_x100"] < 6.0  # measured 4.77 for zoomout
     assert (tmp_path / "plots" / "curves_synthetic.png").is_file()
     assert np.isfinite(summary["auc"]) and summary["auc"] > 0.5
 
