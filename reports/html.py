@@ -14,7 +14,7 @@ import numpy as np
 from eval import store
 
 from .plots import plot_curves
-from .tables import leaderboard, run_label
+from .tables import _fmt, leaderboard, run_label
 
 SORT_JS = """
 document.querySelectorAll('table.sortable th').forEach((th, col) => th.addEventListener('click', () => {
@@ -51,16 +51,6 @@ def _table(df, classes: list[str] | None = None) -> str:
         cls = f' class="{classes[i]}"' if classes and classes[i] else ""
         rows.append(f"<tr{cls}>{cells}</tr>")
     return f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
-
-
-def _fmt(v) -> str:
-    if v is None or (isinstance(v, float) and np.isnan(v)):
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.2f}"
-    if isinstance(v, list):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
-    return str(v)
 
 
 def loss_curve_png(rdir: Path, spec: dict) -> bytes | None:
