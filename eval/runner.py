@@ -173,7 +173,8 @@ def evaluate_pair(plan: RunPlan, pair, quiet: bool = False) -> dict:
     """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped."""
     if quiet:
         os.environ["SNK_BENCH_QUIET"] = "1"  # no per-iteration bars from workers
-    if store.read_row(store.row_path(plan.rdir, pair.id)) or not store.claim(plan.rdir, pair.id):
+    done = (store.read_row(store.row_path(plan.rdir, pair.id)) or {}).get("status") == "ok"
+    if done or not store.claim(plan.rdir, pair.id):  # finished meanwhile, or another live run holds it
         return {"pair_id": pair.id, "status": "elsewhere", "error": None, "mean_error_x100": None}
     try:
         return _evaluate_pair(plan, pair)

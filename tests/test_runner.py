@@ -85,3 +85,13 @@ def test_time_and_memory_limits_fail_the_pair_not_the_run(tmp_path):
     assert all("memory limit of 1 MB" in r["error"] for r in store.load_rows(plan.rdir))
     ok = execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path / "ok"), progress=False)
     assert ok["pairs_ok"] == 2
+
+
+def test_retry_failed_recomputes_failed_pairs(tmp_path):
+    plan = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path)
+    plan.max_mem_mb = 1.0
+    assert execute(plan, progress=False)["pairs_failed"] == 2
+    again = execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path), progress=False)
+    assert again["pairs_failed"] == 2  # failed pairs count as finished...
+    retried = execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path), progress=False, retry_failed=True)
+    assert retried["pairs_ok"] == 2 and retried["pairs_failed"] == 0  # ...until asked to retry them
