@@ -87,11 +87,16 @@ def test_time_and_memory_limits_fail_the_pair_not_the_run(tmp_path):
     assert ok["pairs_ok"] == 2
 
 
-def test_retry_failed_recomputes_failed_pairs(tmp_path):
-    plan = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path)
-    plan.max_mem_mb = 1.0
-    assert execute(plan, progress=False)["pairs_failed"] == 2
-    again = execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path), progress=False)
+def test_retry_failed_recomputes_failed_pairs(tiny_dataset, tmp_path):
+    path = tiny_dataset / "TINY" / "off" / "blob_02.off"
+    good = path.read_text()
+    path.write_text("OFF\nbroken\n")
+    assert execute(plan_run("tiny", "nn-xyz", out=tmp_path), progress=False)["pairs_failed"] == 2
+    path.write_text(good)
+    from eval import datasets
+
+    datasets._load_shape.cache_clear()
+    again = execute(plan_run("tiny", "nn-xyz", out=tmp_path), progress=False)
     assert again["pairs_failed"] == 2  # failed pairs count as finished...
-    retried = execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path), progress=False, retry_failed=True)
-    assert retried["pairs_ok"] == 2 and retried["pairs_failed"] == 0  # ...until asked to retry them
+    retried = execute(plan_run("tiny", "nn-xyz", out=tmp_path), progress=False, retry_failed=True)
+    assert retried["pairs_ok"] == 3 and retried["pairs_failed"] == 0  # ...until asked to retry them
