@@ -75,3 +75,25 @@ def test_corrupt_cache_is_recomputed(tmp_path, monkeypatch):
     with pytest.warns(UserWarning, match="unusable"):
         _, rows2 = Shape("blob_00", *make_shape("blob_00")[:2]).geodesics(np.arange(10))
     np.testing.assert_allclose(rows, rows2)
+
+
+def test_two_runs_on_one_folder_lose_and_corrupt_nothing(tmp_path):
+    """Two processes run the same job into one results folder at once; together they store every pair
+    once, every file reads back, and a rerun reports the table of a run made alone."""
+    env = {**os.environ, "SNK_BENCH_QUIET": "1"}
+    out = tmp_path / "shared"
+    procs = [subprocess.Popen(CMD + ["--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    for p in procs:
+        p.wait(timeout=600)
+        assert p.returncode == 0, p.stderr.read()[-2000:]
+    rows = [json.loads(p.read_text()) for p in out.glob("synthetic/wks/*/pairs/*.json")]
+    assert len(rows) == 15 and all(r["status"] == "ok" for r in rows)
+    assert not list(out.glob("**/*.claim")) and not list(out.glob("**/*.tmp"))
+    for p in out.glob("synthetic/wks/*/pairs/*.npz"):
+        with np.load(p) as z:
+            assert len(z["p2p_21"]) > 0
+    together = run(out, env)
+    alone = run(tmp_path / "alone", env)
+    for key in ("mean_error_x100", "median_error_x100", "auc", "pairs_ok"):
+        assert together[key] == alone[key], key
