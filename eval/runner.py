@@ -133,7 +133,9 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")
-        chosen = [p for p in all_p if (p.a, p.b) == (a, b) or (p.a, p.b) == (b, a)]
+        chosen = [p for p in all_p if (p.a, p.b) == (a, b)]
+        if not chosen and entry["pairs"]["kind"] == "unordered":  # either order names an unordered pair
+            chosen = [p for p in all_p if (p.a, p.b) == (b, a)]
         if not chosen:
             raise ds.DataError(f"{entry['name']}: pair {pair!r} is not in the {split} pairs of the protocol")
     elif pairs:
