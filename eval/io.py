@@ -40,15 +40,20 @@ def check_mesh(verts: np.ndarray, faces: np.ndarray, source: str, one_component:
         raise DataError(f"{source}: the mesh has zero total area")
 
 
-def components(n: int, faces: np.ndarray) -> tuple[int, float]:
-    """Number of edge-connected components and the share of vertices in the largest."""
+def component_labels(n: int, faces: np.ndarray) -> np.ndarray:
+    """Edge-connected component of each vertex (an unreferenced vertex is a component of its own)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
     G = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    k, labels = connected_components(G, directed=False)
-    return k, np.bincount(labels).max() / n
+    return connected_components(G, directed=False)[1]
+
+
+def components(n: int, faces: np.ndarray) -> tuple[int, float]:
+    """Number of edge-connected components and the share of vertices in the largest."""
+    counts = np.bincount(component_labels(n, faces))
+    return len(counts), counts.max() / n
 
 
 def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -164,11 +164,12 @@ def helper_configs(cfg: dict) -> dict:
     return out
 
 
-def prepare_shape(entry: dict, root, name: str, geodesic: str) -> float:
-    """Load a target shape and cache its geodesic rows; returns the seconds the geodesics took."""
-    shape = ds.load_shape(entry, root, name)
-    shape.geodesics(ds.eval_sources(entry, root, name), geodesic)
-    return shape.timings["geodesic_s"]
+def prepare_shape(entry: dict, root, name: str, geodesic: str) -> None:
+    """Load a target shape and cache its geodesic rows; an error is reported by its pairs, with the file."""
+    try:
+        ds.load_shape(entry, root, name).geodesics(ds.eval_sources(entry, root, name), geodesic)
+    except Exception:  # the pairs of this shape fail below, each storing the message
+        pass
 
 
 def evaluate_pair(plan: RunPlan, pair, quiet: bool = False) -> dict:
@@ -186,6 +187,7 @@ def evaluate_pair(plan: RunPlan, pair, quiet: bool = False) -> dict:
 
 def _evaluate_pair(plan: RunPlan, pair) -> dict:
     """Run the matcher on one pair, score it, store the row; a failure is stored as a failed row."""
+    scratch = plan.rdir / "pairs" / f"{pair.id}.work"  # the matcher's resumable state, kept until the row is stored
     row = {"pair_id": pair.id, "pair": [pair.a, pair.b], "shape1": pair.shape1, "shape2": pair.shape2,
            "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
            "config": plan.cfg, "config_hash": store.run_key(plan.spec), "align": plan.cfg.get("align", "n/a"),
@@ -209,7 +211,7 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
         with PeakRSS(plan.timeout_s, plan.max_mem_mb) as mem:
             t1 = time.perf_counter()
             s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt) if "align" in plan.cfg else (s2, {})
-            set_scratch(plan.rdir / "pairs" / f"{pair.id}.work")
+            set_scratch(scratch)
             try:
                 out = run_matcher(plan.method, s1, s2_in, plan.cfg)
             finally:
@@ -243,7 +245,7 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
     row["finished"] = time.time()
     store.write_pair(plan.rdir, row, arrays)
     if row["status"] == "ok":
-        shutil.rmtree(plan.rdir / "pairs" / f"{pair.id}.work", ignore_errors=True)
+        shutil.rmtree(scratch, ignore_errors=True)
     return {k: row.get(k) for k in ("pair_id", "status", "error", "mean_error_x100")}
 
 
@@ -303,7 +305,7 @@ def _run_pairs(plan: RunPlan, todo: list, jobs: int, progress: bool, distributed
     bar_opts = {"disable": not progress, "file": sys.stderr, "dynamic_ncols": True}
     targets = sorted({p.shape1 for p in todo})
     with tqdm(total=len(targets), desc=f"{plan.entry['name']}: geodesics ({plan.geodesic})", unit="shape", **bar_opts) as bar:
-        tasks = (delayed(_safe_prepare)(plan.entry, plan.root, t, plan.geodesic) for t in targets)
+        tasks = (delayed(prepare_shape)(plan.entry, plan.root, t, plan.geodesic) for t in targets)
         for _ in Parallel(n_jobs=n_jobs if n_jobs == -1 else min(n_jobs, len(targets)), return_as=gen)(tasks):
             bar.update()  # a shape that fails here fails its pairs below, each with the error
     with tqdm(total=len(todo), desc=f"{plan.entry['name']}: {plan.method}", unit="pair", **bar_opts) as bar:
@@ -317,14 +319,6 @@ def _run_pairs(plan: RunPlan, todo: list, jobs: int, progress: bool, distributed
         if elsewhere:
             bar.write(f"{elsewhere} pairs were being computed by another run on {plan.rdir}; "
                       "rerun to include them once it is done", file=sys.stderr)
-
-
-def _safe_prepare(entry, root, name, geodesic):
-    try:
-        prepare_shape(entry, root, name, geodesic)
-        return name, None
-    except Exception as exc:  # reported per pair, with the file, when the pair runs
-        return name, str(exc)
 
 
 def summarise(plan: RunPlan) -> dict:

@@ -11,12 +11,10 @@ import json
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .datasets import prepared_root
-from .io import DataError, atomic_write_text, check_mesh, read_index_file, read_shrec_mat, write_off
+from .io import DataError, atomic_write_text, check_mesh, component_labels, read_index_file, read_shrec_mat, write_off
 
 FOLDER = "SHREC19_r_rebuilt"
 PAIR_LIST = "PAIRS_list_SHREC19_connectivity.txt"
@@ -25,9 +23,7 @@ PAIR_LIST = "PAIRS_list_SHREC19_connectivity.txt"
 def largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Keep the largest connected component and drop unreferenced vertices."""
     n = len(verts)
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    G = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    _, labels = connected_components(G, directed=False)
+    labels = component_labels(n, faces)
     used = np.zeros(n, bool)
     used[faces.ravel()] = True
     counts = np.bincount(labels[used], minlength=labels.max() + 1)
