@@ -89,5 +89,6 @@ def match_snk(shape1, shape2, cfg: dict) -> dict:
 
 
 register("snk", SNK_DEFAULTS, "SNK zero-shot matcher (faithful to the paper: 1000 iterations, early stop 100)")(match_snk)
+register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100")(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():
     register(_name, {**SNK_DEFAULTS, **_over}, _desc)(match_snk)
