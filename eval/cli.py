@@ -40,6 +40,8 @@ def main():
               help="faust, scape, smal, shrec19 (rebuilt copy), shrec19-original, synthetic (built in).")
 @click.option("--method", "-m", default="zoomout", show_default=True, help="A registered method (see `snk-bench methods`).")
 @click.option("--pairs", "n_pairs", type=int, default=None, help="Evaluate a deterministic spread sample of N pairs.")
+@click.option("--sample", type=click.Choice(["spread", "first"]), default="spread", show_default=True,
+              help="How --pairs N picks: spread evenly over the protocol's list, or its first N pairs.")
 @click.option("--pair", default=None, help="Evaluate one pair, named as the protocol lists it: A,B.")
 @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Pairs run in parallel (joblib processes).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a method option (repeatable).")
@@ -59,7 +61,7 @@ def main():
 @click.option("--workers", type=int, default=2, show_default=True, help="LocalCluster workers for --backend dask-local.")
 @DATA_ROOT
 @OUT
-def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
+def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
         timeout_per_pair, max_memory, backend, scheduler, workers, data_root, out):
     """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
     from reports.plots import plot_curves
@@ -69,7 +71,7 @@ def run(dataset, method, n_pairs, pair, jobs, sets, geodesic, split, retry_faile
     from .store import results_root
 
     try:
-        plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, out, data_root, geodesic, split)
+        plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, out, data_root, geodesic, split, sample)
     except (DataError, KeyError) as exc:
         raise click.ClickException(str(exc).strip('"'))
     plan.timeout_s, plan.max_mem_mb = timeout_per_pair, max_memory

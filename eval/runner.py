@@ -124,7 +124,7 @@ class RunPlan:
 
 def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | None = None,
              pair: str | None = None, out: Path | None = None, data_root: str | None = None,
-             geodesic: str = "heat", split: str = "test") -> RunPlan:
+             geodesic: str = "heat", split: str = "test", sample: str = "spread") -> RunPlan:
     entry = get_protocol(dataset)
     root = ds.data_root(data_root)
     cfg = resolve_config(method, sets)
@@ -138,6 +138,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
             chosen = [p for p in all_p if (p.a, p.b) == (b, a)]
         if not chosen:
             raise ds.DataError(f"{entry['name']}: pair {pair!r} is not in the {split} pairs of the protocol")
+    elif pairs and sample == "first":  # the protocol's first N pairs, as some papers' subsets are drawn
+        chosen = all_p[:pairs]
     elif pairs:
         chosen = ds.spread_sample(all_p, pairs)
     else:

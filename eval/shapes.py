@@ -10,7 +10,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from .cache import cached, content_key
-from .io import DataError
+from .io import DataError, component_labels
 
 MAX_EIGS = 200
 GEODESIC_SOLVERS = ("heat", "dijkstra", "exact")
@@ -144,3 +144,27 @@ def geodesic_rows(verts: np.ndarray, faces: np.ndarray, sources: np.ndarray, sol
     if not np.isfinite(out).all():
         raise DataError("geodesic distances are infinite: the mesh has several connected components")
     return out
+
+
+def largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the largest connected component and drop unreferenced vertices."""
+    n = len(verts)
+    labels = component_labels(n, faces)
+    used = np.zeros(n, bool)
+    used[faces.ravel()] = True
+    counts = np.bincount(labels[used], minlength=labels.max() + 1)
+    keep = used & (labels == np.argmax(counts))
+    faces = faces[keep[faces].all(1)]
+    new_index = -np.ones(n, np.int64)
+    new_index[keep] = np.arange(keep.sum())
+    return verts[keep], new_index[faces]
+
+
+def decimate(verts: np.ndarray, faces: np.ndarray, target_verts: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quadric edge-collapse decimation to about target_verts vertices (kept as is when already smaller)."""
+    import fast_simplification
+
+    if len(verts) > 1.05 * target_verts:
+        verts, faces = fast_simplification.simplify(verts, faces.astype(np.int32), target_count=2 * target_verts)
+        verts, faces = np.asarray(verts, np.float64), np.asarray(faces, np.int64)
+    return largest_component(verts, faces)

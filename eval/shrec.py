@@ -14,34 +14,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .datasets import prepared_root
-from .io import DataError, atomic_write_text, check_mesh, component_labels, read_index_file, read_shrec_mat, write_off
+from .io import DataError, atomic_write_text, check_mesh, read_index_file, read_shrec_mat, write_off
+from .shapes import decimate
 
 FOLDER = "SHREC19_r_rebuilt"
 PAIR_LIST = "PAIRS_list_SHREC19_connectivity.txt"
-
-
-def largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Keep the largest connected component and drop unreferenced vertices."""
-    n = len(verts)
-    labels = component_labels(n, faces)
-    used = np.zeros(n, bool)
-    used[faces.ravel()] = True
-    counts = np.bincount(labels[used], minlength=labels.max() + 1)
-    keep = used & (labels == np.argmax(counts))
-    faces = faces[keep[faces].all(1)]
-    new_index = -np.ones(n, np.int64)
-    new_index[keep] = np.arange(keep.sum())
-    return verts[keep], new_index[faces]
-
-
-def decimate(verts: np.ndarray, faces: np.ndarray, target_verts: int) -> tuple[np.ndarray, np.ndarray]:
-    """Quadric edge-collapse decimation to about target_verts vertices (kept as is when already smaller)."""
-    import fast_simplification
-
-    if len(verts) > 1.05 * target_verts:
-        verts, faces = fast_simplification.simplify(verts, faces.astype(np.int32), target_count=2 * target_verts)
-        verts, faces = np.asarray(verts, np.float64), np.asarray(faces, np.int64)
-    return largest_component(verts, faces)
 
 
 def rebuild_shape(src: Path, name: str, dest: Path, target_verts: int) -> dict:

@@ -1,7 +1,9 @@
-"""SNK behind the matcher interface: `snk` and the paper's ablations as named configurations.
+"""SNK behind the matcher interface: `snk` (fast), `snk-faithful` and the paper's ablations.
 
 This adapter turns two harness shapes into the arrays `snk.optimize.fit_pair` takes, and turns its
 decoded shape into a point map (nearest neighbour, then ZoomOut 30 -> 128, reusing the harness's).
+The fast mode fits on decimated copies of both shapes and carries the deformation back to full
+resolution before that nearest-neighbour step; the final ZoomOut runs at full resolution.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from scipy.spatial import cKDTree
 from baselines.descriptors import hks, wks
 from baselines.fmaps import fm_to_p2p, p2p_to_fm, zoomout
 from eval.matchers import register, scratch_file
+from eval.shapes import Shape, decimate
 
 from .geometry import gradient_operators, interior_edges, vertex_normals
 from .optimize import fit_pair
@@ -46,6 +49,9 @@ ABLATIONS = {
     "snk-free": ({"features": "free"}, "ablation: free per-vertex features instead of the extractor"),
 }
 
+# Fast mode: the same networks and losses on ~coarse_verts-vertex copies (see README "Fast SNK").
+FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 1000, "lift_k": 4}
+
 N_INPUT_DESCR = 16
 
 
@@ -65,18 +71,49 @@ def pair_arrays(shape, cfg: dict) -> dict:
             "input": inp}
 
 
+def coarse_copy(shape, n: int):
+    """The shape's unit-area copy decimated to about n vertices (the shape itself if not larger)."""
+    if not n or shape.n <= 1.05 * n:
+        return shape
+    verts, faces = decimate(shape.verts_unit, shape.faces, n)
+    return Shape(f"{shape.name}@{len(verts)}", verts, faces, source=f"{shape.source or shape.name} decimated to {n}")
+
+
+def in_frame_of(coarse, verts_unit: np.ndarray) -> np.ndarray:
+    """Full-resolution unit-area vertices in the frame of the coarse copy's own unit-area vertices."""
+    return (verts_unit - coarse.verts.mean(axis=0)) / np.sqrt(coarse.area)
+
+
+def lift_deformation(X2c: np.ndarray, X3c: np.ndarray, X2: np.ndarray, k: int) -> np.ndarray:
+    """Carry a deformation of coarse vertices X2c -> X3c to points X2: inverse-distance-weighted
+    displacements of the k nearest coarse vertices."""
+    dist, idx = cKDTree(X2c).query(X2, k=min(k, len(X2c)))
+    dist, idx = dist.reshape(len(X2), -1), idx.reshape(len(X2), -1)
+    w = 1.0 / np.maximum(dist, 1e-9) ** 2
+    w /= w.sum(axis=1, keepdims=True)
+    return X2 + np.einsum("nk,nkd->nd", w, (X3c - X2c)[idx])
+
+
 def match_snk(shape1, shape2, cfg: dict) -> dict:
     t0 = time.perf_counter()
-    a1, a2 = pair_arrays(shape1, cfg), pair_arrays(shape2, cfg)
+    c1, c2 = coarse_copy(shape1, cfg.get("coarse_verts", 0)), coarse_copy(shape2, cfg.get("coarse_verts", 0))
+    a1, a2 = pair_arrays(c1, cfg), pair_arrays(c2, cfg)
     geometry_s = time.perf_counter() - t0
     fit = fit_pair(a1, a2, cfg, checkpoint=scratch_file("snk-checkpoint.pt"))
     t1 = time.perf_counter()
     _, evecs1, _ = shape1.spectral(max(cfg["zoomout_final"], cfg["k"]))
     _, evecs2, mass2 = shape2.spectral(max(cfg["zoomout_final"], cfg["k"]))
+    X1 = shape1.verts_unit if c1 is shape1 else in_frame_of(c1, shape1.verts_unit)
+    X2 = shape2.verts_unit if c2 is shape2 else in_frame_of(c2, shape2.verts_unit)
+    X3 = fit["X3"] if c2 is shape2 else lift_deformation(c2.verts_unit, fit["X3"], X2, cfg["lift_k"])
     if cfg["output_start"] == "fmap":
-        p2p_21 = fm_to_p2p(fit["C12"].astype(np.float64), evecs1, evecs2)
+        _, ev1c, _ = c1.spectral(cfg["k"])
+        _, ev2c, _ = c2.spectral(cfg["k"])
+        p2p_21c = fm_to_p2p(fit["C12"].astype(np.float64), ev1c, ev2c)  # on the copies the fit used
+        near2 = np.arange(shape2.n) if c2 is shape2 else cKDTree(c2.verts_unit).query(X2)[1]
+        p2p_21 = cKDTree(X1).query(c1.verts_unit[p2p_21c[near2]])[1].astype(np.int64)
     elif cfg["output_start"] == "nn":
-        p2p_21 = cKDTree(shape1.verts_unit).query(fit["X3"])[1].astype(np.int64)
+        p2p_21 = cKDTree(X1).query(X3)[1].astype(np.int64)
     else:
         raise ValueError(f"unknown output_start {cfg['output_start']!r} (nn or fmap)")
     info = dict(fit["info"])
@@ -84,11 +121,14 @@ def match_snk(shape1, shape2, cfg: dict) -> dict:
         k = cfg["k"]
         C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
         _, p2p_21 = zoomout(C12, evecs1, evecs2, mass2, k_final=cfg["zoomout_final"])
-    info.update({"preprocess_s": geometry_s + info["setup_s"], "output_s": time.perf_counter() - t1})
-    return {"p2p_21": p2p_21, "C12": fit["C12"], "arrays": {"X3": fit["X3"].astype(np.float32)}, "info": info}
+    info.update({"preprocess_s": geometry_s + info["setup_s"], "output_s": time.perf_counter() - t1,
+                 "fit_vertices": [c1.n, c2.n]})
+    if c1 is not shape1:  # stored in shape 1's unit-area frame, where `show` draws it
+        X3 = X3 * np.sqrt(c1.area) + c1.verts.mean(axis=0)
+    return {"p2p_21": p2p_21, "C12": fit["C12"], "arrays": {"X3": X3.astype(np.float32)}, "info": info}
 
 
-register("snk", SNK_DEFAULTS, "SNK zero-shot matcher (faithful to the paper: 1000 iterations, early stop 100)")(match_snk)
+register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~1k-vertex copies, ZoomOut at full resolution")(match_snk)
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100")(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():
     register(_name, {**SNK_DEFAULTS, **_over}, _desc)(match_snk)
