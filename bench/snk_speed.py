@@ -1,60 +1,113 @@
-"""SNK cost per iteration, split by stage, on a 5k-vertex FAUST_r pair (default: the fixture pair).
+"""SNK faithful against SNK fast on the same pairs: time per iteration (split by stage), iterations,
+time per pair, peak memory, mean error, and the ratios fast / faithful.
 
-    SNK_BENCH_DATA=/path/to/data python bench/snk_speed.py [--iterations 20] [--threads 2] [--dataset fixture]
+    SNK_BENCH_DATA=/path/to/data python bench/snk_speed.py [--dataset fixture] [--pair A,B | --pairs N]
+        [--split test] [--probe-iterations 20] [--faithful-out DIR] [--threads 2]
+        [--faithful-set KEY=VALUE ...] [--fast-set KEY=VALUE ...]
 
-Runs the faithful configuration for a few iterations on the full-resolution pair and prints seconds per
-iteration for each stage (feature nets, fmap layer, soft maps, encoder, decoder, losses, PriMo,
-backward, optimiser), the set-up time, and the projected seconds per pair at 1000 iterations.
+Each run is a `snk-bench run` in a fresh process with an empty operator cache (so preprocessing is
+paid and each peak is its own):
+  1. faithful probe: `snk-faithful` for --probe-iterations iterations, the seconds per iteration and
+     the stage split of the faithful mode on this machine now;
+  2. faithful: `snk-faithful` in full (1000 iterations or the early stop). At about an hour a pair on
+     a CPU, point --faithful-out at the results folder of an earlier faithful run: finished pairs are
+     read from there (their time is the time they took then) and only missing pairs are computed;
+  3. fast: `snk` in full, computed now.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+STAGES = ("feature nets", "fmap layer", "soft maps", "encoder", "decoder", "losses", "primo", "backward", "optimiser")
+
+
+def run(method: str, args, out: str, sets: list[str], cache: str) -> list[dict]:
+    from eval import store
+    from eval.runner import plan_run
+
+    cmd = [sys.executable, "-m", "eval.cli", "run", "-d", args.dataset, "-m", method, "--split", args.split,
+           "--out", out, "--no-plot", "--json"]
+    cmd += ["--pair", args.pair] if args.pair else (["--pairs", str(args.pairs)] if args.pairs else [])
+    cmd += [a for s in sets for a in ("--set", s)]
+    env = {**os.environ, "SNK_BENCH_CACHE": cache, "SNK_BENCH_QUIET": "1"}
+    if args.threads:
+        env["OMP_NUM_THREADS"] = str(args.threads)
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if res.returncode != 0:
+        sys.exit(f"{method} failed:\n{res.stderr[-2000:]}")
+    from eval.matchers import parse_value
+
+    plan = plan_run(args.dataset, method, {k: parse_value(v) for k, v in (s.split("=", 1) for s in sets)},
+                    args.pairs, args.pair, out=Path(out), split=args.split)
+    wanted = {p.id for p in plan.pairs}
+    rows = [r for r in store.load_rows(plan.rdir) if r["pair_id"] in wanted]
+    failed = [r["pair_id"] for r in rows if r["status"] != "ok"]
+    if failed:
+        sys.exit(f"{method}: pairs failed: {failed}")
+    return rows
+
+
+def summary(rows: list[dict]) -> dict:
+    mean = lambda xs: sum(xs) / len(xs)  # noqa: E731
+    its = [r["info"]["iterations"] for r in rows]
+    return {"s_per_it": mean([r["info"]["loop_s"] for r in rows]) / mean(its), "iterations": mean(its),
+            "s_per_pair": mean([r["timings"]["total_s"] for r in rows]), "peak_mb": max(r["peak_rss_mb"] for r in rows),
+            "error": mean([r["mean_error_x100"] for r in rows]), "threads": rows[0]["info"].get("threads"),
+            "stages": {k: mean([r["info"].get("stage_s", {}).get(k, 0.0) / r["info"]["iterations"] for r in rows])
+                       for k in STAGES}, "fit_vertices": rows[0]["info"].get("fit_vertices")}
 
 
 def main() -> None:
-    import torch
-
-    from eval import datasets as ds
-    from eval.matchers import resolve_config
-    from protocols import get_protocol
-    from snk.matcher import pair_arrays
-    from snk.optimize import Timers, fit_pair
-
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--dataset", default="fixture")
-    ap.add_argument("--pair", default=None, help="A,B (default: the protocol's first test pair)")
-    ap.add_argument("--iterations", type=int, default=20)
+    ap.add_argument("--pair", default=None, help="A,B (default: all pairs of the split, or --pairs N of them)")
+    ap.add_argument("--pairs", type=int, default=None)
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--probe-iterations", type=int, default=20)
+    ap.add_argument("--faithful-out", default=None, help="results folder holding (or to hold) the faithful rows")
     ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--method", default="snk")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--faithful-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="options for the faithful run (a bounded comparison; the default is the paper's)")
+    ap.add_argument("--fast-set", action="append", default=[], metavar="KEY=VALUE", help="options for the fast run")
     args = ap.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    entry, root = get_protocol(args.dataset), ds.data_root()
-    pairs, _ = ds.all_pairs(entry, root)
-    pair = pairs[0] if not args.pair else next(p for p in pairs if f"{p.a},{p.b}" == args.pair)
-    s1, s2 = ds.load_shape(entry, root, pair.shape1), ds.load_shape(entry, root, pair.shape2)
-    from eval.matchers import parse_value
 
-    sets = {k: parse_value(v) for k, v in (s.split("=", 1) for s in args.sets)}
-    cfg = resolve_config(args.method, {"iterations": args.iterations, "patience": 10**9, **sets})
-    t = time.perf_counter()
-    a1, a2 = pair_arrays(s1, cfg), pair_arrays(s2, cfg)
-    geometry_s = time.perf_counter() - t
-    timers = Timers(cfg["device"])
-    out = fit_pair(a1, a2, cfg, progress=False, timers=timers)
-    n = out["info"]["iterations"]
-    per_it = out["info"]["seconds_per_iteration"]
-    print(f"{args.method} on {entry['name']} {pair.a},{pair.b} ({s1.n} + {s2.n} vertices), {n} iterations, "
-          f"{torch.get_num_threads()} threads, device {cfg['device']}, {cfg['dtype']}")
-    for stage, secs in timers.items():
-        print(f"  {stage:<14} {secs / n:8.3f} s/iteration  ({100 * secs / (per_it * n):5.1f} %)")
-    print(f"  {'total':<14} {per_it:8.3f} s/iteration")
-    print(f"set-up: geometry {geometry_s:.2f} s, tensors and networks {out['info']['setup_s']:.2f} s")
-    print(f"projected per pair at {cfg['iterations'] if args.iterations == 1000 else 1000} iterations: "
-          f"{1000 * per_it / 60:.1f} min (the early stop can end it sooner)")
+    with tempfile.TemporaryDirectory() as tmp:
+        def fresh(name):
+            return os.path.join(tmp, name + "-cache"), os.path.join(tmp, name + "-results")
+
+        cache, out = fresh("probe")
+        probe = summary(run("snk-faithful", args, out, [f"iterations={args.probe_iterations}", "patience=100000"], cache))
+        cache, out = fresh("faithful")
+        faithful = summary(run("snk-faithful", args, args.faithful_out or out, args.faithful_set, cache))
+        cache, out = fresh("fast")
+        fast = summary(run("snk", args, out, args.fast_set, cache))
+
+    n = f"{args.pair or (str(args.pairs) + ' pairs' if args.pairs else 'all pairs')}"
+    print(f"SNK faithful vs fast on {args.dataset} ({args.split}: {n}); {os.cpu_count()} cores, "
+          f"threads {fast['threads']}; fast mode fits on {fast['fit_vertices']} vertices")
+    print(f"{'':<22}{'s/it':>8}{'its':>7}{'s/pair':>9}{'peak MB':>9}{'mean x100':>11}")
+    for label, s in ((f"faithful probe ({args.probe_iterations} it)", probe),
+                     ("faithful" + (" (stored)" if args.faithful_out else ""), faithful), ("fast", fast)):
+        print(f"{label:<22}{s['s_per_it']:8.3f}{s['iterations']:7.0f}{s['s_per_pair']:9.1f}{s['peak_mb']:9.0f}"
+              f"{s['error']:11.2f}")
+    projected = probe["s_per_it"] * faithful["iterations"] + (faithful["s_per_pair"] - faithful["s_per_it"] * faithful["iterations"])
+    print(f"faithful per pair at the probe's s/it and the faithful run's iterations: {projected:.1f} s")
+    print(f"ratios fast / faithful: s/it {fast['s_per_it'] / probe['s_per_it']:.3f} (vs probe), "
+          f"iterations {fast['iterations'] / faithful['iterations']:.3f}, "
+          f"s/pair {fast['s_per_pair'] / projected:.4f} (vs projected), {fast['s_per_pair'] / faithful['s_per_pair']:.4f} "
+          f"(vs {'stored' if args.faithful_out else 'measured'}), peak {fast['peak_mb'] / faithful['peak_mb']:.2f}, "
+          f"error {fast['error'] / faithful['error']:.3f}")
+    print("stage split, s/iteration:   " + "  ".join(f"{k}" for k in STAGES))
+    for label, s in (("faithful probe", probe), ("fast", fast)):
+        print(f"  {label:<15}" + "  ".join(f"{s['stages'][k]:.3f}" for k in STAGES))
+    print(json.dumps({"probe": probe, "faithful": faithful, "fast": fast}))
 
 
 if __name__ == "__main__":

@@ -73,11 +73,12 @@ class SNKNets(nn.Module):
 
 
 class Timers(dict):
-    """Seconds per stage, summed over calls; synchronises CUDA so GPU stages are timed honestly."""
+    """Seconds per stage, summed over calls. With `sync`, CUDA is synchronised at each stage so GPU
+    stages are timed honestly (at some cost); without, GPU stage times are only indicative."""
 
-    def __init__(self, device):
+    def __init__(self, device, sync: bool = True):
         super().__init__()
-        self.cuda = torch.device(device).type == "cuda"
+        self.cuda = torch.device(device).type == "cuda" and sync
 
     @contextmanager
     def __call__(self, name):
@@ -88,11 +89,6 @@ class Timers(dict):
         if self.cuda:
             torch.cuda.synchronize()
         self[name] = self.get(name, 0.0) + time.perf_counter() - t
-
-
-@contextmanager
-def _nothing(_name):
-    yield
 
 
 def _save(path, obj) -> None:
@@ -106,9 +102,10 @@ def reduce(x: torch.Tensor, how: str) -> torch.Tensor:
     return x.mean() if how == "mean" else x.sum()
 
 
-def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=_nothing) -> tuple[torch.Tensor, dict, dict]:
+def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=None) -> tuple[torch.Tensor, dict, dict]:
     """One evaluation of every output and loss term; returns (total loss, terms, outputs)."""
     k, tau, sim, red = cfg["k"], cfg["tau"], cfg["similarity"], cfg["reduction"]
+    timer = timer or Timers("cpu")
     with timer("feature nets"):
         if cfg["features"] == "free":
             F1, F2 = nets.free1, nets.free2
@@ -184,7 +181,8 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
             torch.set_rng_state(saved["torch_rng"])
             np.random.set_state(saved["numpy_rng"])
             state = saved["state"]
-    curves, timer = state["curves"], (timers if timers is not None else _nothing)
+    timer = timers if timers is not None else Timers(device, sync=False)
+    curves = state["curves"]
     t_loop = time.perf_counter()
     bar = tqdm(range(state["next"], cfg["iterations"]), desc="snk", unit="it", leave=False, disable=not progress,
                initial=state["next"], total=cfg["iterations"])
@@ -228,7 +226,9 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
     iterations = len(curves["total"])
     info = {"iterations": iterations, "best_iteration": best["iteration"], "best_loss": best["loss"],
             "seconds_per_iteration": loop_s / max(iterations, 1), "setup_s": setup_s, "loop_s": loop_s,
-            "device": str(device), "loss_curve": {k: v for k, v in curves.items() if any(x is not None for x in v)}}
+            "device": str(device), "threads": torch.get_num_threads(),
+            "stage_s": {k: round(v, 3) for k, v in timer.items()},  # this process's iterations only
+            "loss_curve": {k: v for k, v in curves.items() if any(x is not None for x in v)}}
     if device.type == "cuda":
         info["cuda_peak_mb"] = torch.cuda.max_memory_allocated(device) / 2**20
     return {"X3": best["X3"], "C12": best["C12"], "info": info}

@@ -43,6 +43,17 @@ def test_spread_sample_is_deterministic_and_spread():
     assert s == spread_sample(items, 5) and s[0] == 0 and s[-1] == 189 and len(s) == 5
 
 
+def test_sample_first_takes_the_head_of_the_pair_list(tmp_path):
+    from eval.runner import plan_run
+
+    first = plan_run("synthetic", "nn-xyz", pairs=4, sample="first", out=tmp_path)
+    spread = plan_run("synthetic", "nn-xyz", pairs=4, out=tmp_path)
+    every = plan_run("synthetic", "nn-xyz", out=tmp_path)
+    assert [p.id for p in first.pairs] == [p.id for p in every.pairs[:4]]
+    assert [p.id for p in spread.pairs] != [p.id for p in first.pairs]
+    assert first.rdir == spread.rdir  # the same configuration: rows are shared, not recomputed
+
+
 def test_cli_run_json_is_last_line(tmp_path):
     result = CliRunner().invoke(main, ["run", "-d", "synthetic", "-m", "nn-xyz", "--pairs", "2", "--json",
                                        "--out", str(tmp_path), "--no-plot"])

@@ -11,7 +11,7 @@ from eval.runner import execute, plan_run
 
 
 def test_snk_reduces_loss_and_matches_well(tmp_path):
-    plan = plan_run("synthetic", "snk", pair="blob_00,blob_02", sets={"iterations": 40}, out=tmp_path)
+    plan = plan_run("synthetic", "snk-faithful", pair="blob_00,blob_02", sets={"iterations": 40}, out=tmp_path)
     summary = execute(plan, progress=False)
     assert summary["pairs_ok"] == 1, store.load_rows(plan.rdir)[0].get("error")
     row = store.load_rows(plan.rdir)[0]
@@ -35,7 +35,7 @@ def test_checkpoint_resume_gives_the_uninterrupted_result(tmp_path):
     from snk.matcher import pair_arrays
 
     s1, s2 = (Shape(n, *make_shape(n)[:2]) for n in ("blob_00", "blob_02"))
-    cfg = resolve_config("snk", {"iterations": 12, "align": "none", "width": 32, "decoder_width": 32})
+    cfg = resolve_config("snk-faithful", {"iterations": 12, "align": "none", "width": 32, "decoder_width": 32})
     a1, a2 = pair_arrays(s1, cfg), pair_arrays(s2, cfg)
     import torch
 
