@@ -33,7 +33,7 @@ SNK_DEFAULTS = {
     "device": "cpu", "dtype": "float32", "align": "protocol",
 }
 
-# The paper's ablations (supplementary table 2), each one flag away from the default.
+# The paper's ablations (supplementary table 2), each one flag away from the default `snk`.
 ABLATIONS = {
     "snk-decoder-mlp": ({"decoder": "mlp", "w_primo": 0.0}, "ablation: per-vertex MLP decoder"),
     "snk-decoder-diffusionnet": ({"decoder": "diffusionnet", "w_primo": 0.0}, "ablation: DiffusionNet offset decoder"),
@@ -49,8 +49,10 @@ ABLATIONS = {
     "snk-free": ({"features": "free"}, "ablation: free per-vertex features instead of the extractor"),
 }
 
-# Fast mode: the same networks and losses on ~coarse_verts-vertex copies (see README "Fast SNK").
-FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 1000, "lift_k": 4}
+# Fast mode: the same networks and losses on ~coarse_verts-vertex copies, 150 iterations, and the
+# ground-truth-free rigid alignment everywhere; each choice measured on FAUST_r training pairs
+# (README "Fast SNK").
+FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 1000, "lift_k": 4, "iterations": 150, "align": "auto"}
 
 N_INPUT_DESCR = 16
 
@@ -130,5 +132,5 @@ def match_snk(shape1, shape2, cfg: dict) -> dict:
 
 register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~1k-vertex copies, ZoomOut at full resolution")(match_snk)
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100")(match_snk)
-for _name, (_over, _desc) in ABLATIONS.items():
-    register(_name, {**SNK_DEFAULTS, **_over}, _desc)(match_snk)
+for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution
+    register(_name, {**FAST_DEFAULTS, **_over}, _desc)(match_snk)

@@ -33,7 +33,7 @@ def test_html_report_in_chromium(tmp_path):
                          capture_output=True, text=True, timeout=120).stdout
     assert "<table" in dom
     leaderboard = dom.split("<h2>Leaderboard</h2>")[1].split("</table>")[0]
-    for method in ("nn-xyz", "wks", "snk[align=none,decoder_width=16,iterations=3,width=16]"):
+    for method in ("nn-xyz", "wks", "snk[decoder_width=16,iterations=3,width=16]"):
         assert f"<td>{method}" in leaderboard, method
     assert "quoted: SNK paper" in leaderboard
     n_images = int(re.search(r'data-images="(\d+)"', dom).group(1))

@@ -12,7 +12,7 @@ from snk.decoder import PrismDecoder, nearest_rotation
 from snk.diffusion_net import Ops
 from snk.fmap import fmap_from_soft, soft_map, solve_fmap
 from snk.geometry import interior_edges, vertex_normals
-from snk.matcher import ABLATIONS, SNK_DEFAULTS, pair_arrays
+from snk.matcher import ABLATIONS, FAST_DEFAULTS, SNK_DEFAULTS, pair_arrays
 from snk.optimize import shape_tensors
 from snk.primo import primo_energy
 
@@ -137,6 +137,8 @@ def test_ablations_change_exactly_what_they_name():
 
     for name, (override, _) in ABLATIONS.items():
         cfg = get_matcher(name)["defaults"]
-        changed = {k for k in cfg if cfg[k] != SNK_DEFAULTS[k]}
+        changed = {k for k in cfg if cfg[k] != FAST_DEFAULTS[k]}
         assert changed == set(override), name
+        assert set(cfg) == set(FAST_DEFAULTS), name
+    assert {k for k in FAST_DEFAULTS if FAST_DEFAULTS.get(k) != SNK_DEFAULTS.get(k)} == {"coarse_verts", "lift_k", "iterations", "align"}
     assert get_matcher("snk-no-primo")["defaults"]["w_primo"] == 0.0
