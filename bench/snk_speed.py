@@ -97,7 +97,9 @@ def main() -> None:
                      ("faithful" + (" (stored)" if args.faithful_out else ""), faithful), ("fast", fast)):
         print(f"{label:<22}{s['s_per_it']:8.3f}{s['iterations']:7.0f}{s['s_per_pair']:9.1f}{s['peak_mb']:9.0f}"
               f"{s['error']:11.2f}")
-    projected = probe["s_per_it"] * faithful["iterations"] + (faithful["s_per_pair"] - faithful["s_per_it"] * faithful["iterations"])
+    # The probe's own overhead (preprocessing, output map): a resumed stored run's wall time covers only
+    # its last process, while its iterations' seconds cover every process.
+    projected = probe["s_per_it"] * faithful["iterations"] + (probe["s_per_pair"] - probe["s_per_it"] * probe["iterations"])
     print(f"faithful per pair at the probe's s/it and the faithful run's iterations: {projected:.1f} s")
     print(f"ratios fast / faithful: s/it {fast['s_per_it'] / probe['s_per_it']:.3f} (vs probe), "
           f"iterations {fast['iterations'] / faithful['iterations']:.3f}, "

@@ -53,10 +53,12 @@ def gradient_operators(verts: np.ndarray, faces: np.ndarray, eps: float = 1e-5) 
     return ops[0], ops[1]
 
 
-def interior_edges(verts: np.ndarray, faces: np.ndarray) -> dict:
+def interior_edges(verts: np.ndarray, faces: np.ndarray, cap: float = 100.0) -> dict:
     """PriMo adjacency: every edge shared by exactly two faces, its endpoints, faces and weight.
 
-    Boundary and non-manifold edges are skipped. Weight = |e|^2 / (A_f + A_g) on the undeformed mesh.
+    Boundary and non-manifold edges are skipped. Weight = |e|^2 / (A_f + A_g) on the undeformed mesh,
+    capped at `cap` times the median weight: a sliver face (which decimation can leave) would otherwise
+    weigh 1e10 times a normal edge and blow the energy up. On well-shaped meshes the cap never binds.
     """
     nf = len(faces)
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
@@ -69,5 +71,7 @@ def interior_edges(verts: np.ndarray, faces: np.ndarray) -> dict:
     a, b = uniq[two, 0], uniq[two, 1]
     f, g = face_of[start[two]], face_of[start[two] + 1]
     _, areas = face_normals_areas(verts, faces)
-    weight = np.sum((verts[a] - verts[b]) ** 2, axis=1) / (areas[f] + areas[g])
+    weight = np.sum((verts[a] - verts[b]) ** 2, axis=1) / np.maximum(areas[f] + areas[g], 1e-300)
+    if len(weight):
+        weight = np.minimum(weight, cap * np.median(weight))
     return {"a": a, "b": b, "f": f, "g": g, "weight": weight}

@@ -49,10 +49,10 @@ ABLATIONS = {
     "snk-free": ({"features": "free"}, "ablation: free per-vertex features instead of the extractor"),
 }
 
-# Fast mode: the same networks and losses on ~coarse_verts-vertex copies, 150 iterations, and the
+# Fast mode: the same networks and losses on ~coarse_verts-vertex copies, 300 iterations, and the
 # ground-truth-free rigid alignment everywhere; each choice measured on FAUST_r training pairs
 # (README "Fast SNK").
-FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 1000, "lift_k": 4, "iterations": 150, "align": "auto"}
+FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 500, "lift_k": 4, "iterations": 300, "align": "auto"}
 
 N_INPUT_DESCR = 16
 
@@ -130,7 +130,7 @@ def match_snk(shape1, shape2, cfg: dict) -> dict:
     return {"p2p_21": p2p_21, "C12": fit["C12"], "arrays": {"X3": X3.astype(np.float32)}, "info": info}
 
 
-register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~1k-vertex copies, ZoomOut at full resolution")(match_snk)
+register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~500-vertex copies, ZoomOut at full resolution")(match_snk)
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100")(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution
     register(_name, {**FAST_DEFAULTS, **_over}, _desc)(match_snk)

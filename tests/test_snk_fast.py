@@ -1,5 +1,5 @@
 """Fast SNK: the coarse copies, carrying the coarse deformation back to full resolution, and the fast
-mode end to end on the FAUST_r fixture pair (5k vertices, fitted on ~1k-vertex copies)."""
+mode end to end on a 5k-vertex FAUST_r training pair (fitted on ~500-vertex copies)."""
 
 from __future__ import annotations
 
@@ -61,16 +61,16 @@ def test_lift_is_exact_for_translations_and_close_for_smooth_deformations():
 
 
 @pytest.mark.usefixtures("data_root")
-def test_fast_snk_on_the_fixture_pair(tmp_path):
-    """Fast mode on the 5k-vertex fixture pair: fitted on ~1k-vertex copies, map at full resolution."""
+def test_fast_snk_on_a_faust_pair(tmp_path):
+    """The default fast mode on FAUST_r tr_reg_012 / tr_reg_034 (a training pair, two subjects)."""
     from eval import store
     from eval.runner import execute, plan_run
 
-    plan = plan_run("fixture", "snk", sets={"iterations": 60}, out=tmp_path)
+    plan = plan_run("faust", "snk", pair="tr_reg_012,tr_reg_034", split="train", out=tmp_path)
     summary = execute(plan, progress=False)
     row = store.load_rows(plan.rdir)[0]
     assert summary["pairs_ok"] == 1, row.get("error")
-    assert all(900 <= n <= 1100 for n in row["info"]["fit_vertices"])
+    assert all(450 <= n <= 550 for n in row["info"]["fit_vertices"])
     curve = row["info"]["loss_curve"]["total"]
     assert min(curve) < 0.6 * curve[0]
     X3 = store.load_arrays(plan.rdir, row["pair_id"])["X3"]
@@ -78,5 +78,6 @@ def test_fast_snk_on_the_fixture_pair(tmp_path):
     assert summary["mean_error_x100"] < FIXTURE_BOUND
 
 
-# Measured: see the README ("Fast SNK"); a broken lift or frame mix-up gives errors above 10.
-FIXTURE_BOUND = 4.0
+# Measured 1.53 (tuning run, 300 iterations, one thread); ZoomOut from WKS gets more on FAUST_r
+# training pairs of two subjects, and a broken lift or frame mix-up gives errors above 10.
+FIXTURE_BOUND = 2.5

@@ -142,3 +142,17 @@ def test_ablations_change_exactly_what_they_name():
         assert set(cfg) == set(FAST_DEFAULTS), name
     assert {k for k in FAST_DEFAULTS if FAST_DEFAULTS.get(k) != SNK_DEFAULTS.get(k)} == {"coarse_verts", "lift_k", "iterations", "align"}
     assert get_matcher("snk-no-primo")["defaults"]["w_primo"] == 0.0
+
+
+def test_primo_weights_of_a_sliver_are_capped():
+    """A near-zero-area face must not dominate PriMo (decimation can leave slivers)."""
+    from eval.synthetic import make_shape
+
+    verts, faces = make_shape("blob_00")[:2]
+    plain = interior_edges(verts, faces)["weight"]
+    assert plain.max() < 100 * np.median(plain)  # the cap does not bind on a well-shaped mesh
+    v = verts.copy()
+    f0 = faces[0]
+    v[f0[2]] = 0.5 * (v[f0[0]] + v[f0[1]]) + 1e-9 * (v[f0[2]] - v[f0[0]])  # squash face 0 to a sliver
+    w = interior_edges(v, faces)["weight"]
+    assert np.isfinite(w).all() and w.max() <= 100 * np.median(w) + 1e-9
