@@ -85,10 +85,10 @@ def test_default_run_beats_the_sanity_floor(tmp_path):
 
 def test_time_and_memory_limits_fail_the_pair_not_the_run(tmp_path):
     plan = plan_run("synthetic", "zoomout", pairs=2, out=tmp_path / "t")
-    plan.timeout_s = 0.2
+    plan.timeout_s = 0.01  # far below a ZoomOut pair even with every operator cached
     s = execute(plan, progress=False)
     assert s["pairs_failed"] == 2 and s["pairs_ok"] == 0
-    assert all("time limit of 0.2 s" in r["error"] for r in store.load_rows(plan.rdir))
+    assert all("time limit of 0.01 s" in r["error"] for r in store.load_rows(plan.rdir))
     plan = plan_run("synthetic", "zoomout", pairs=2, out=tmp_path / "m")
     plan.max_mem_mb = 1.0  # below any process's footprint: the guard must trip
     s = execute(plan, progress=False)
