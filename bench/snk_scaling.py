@@ -4,7 +4,7 @@
 
 The meshes are the FAUST_r fixture pair (5k vertices), midpoint-subdivided once (~20k) and decimated
 to the other sizes. Each size runs in a fresh process with an empty operator cache, so the time
-includes every precomputation and the peak resident memory is that size's alone. The last column
+includes every precomputation and the peak resident memory is that size's alone. The last two
 columns give the growth of the vertex count and of the peak against the first size: the peak must
 grow no faster than the vertex count (linear memory, no n x n matrix).
 """
@@ -49,13 +49,12 @@ def child(n: int, method: str, sets: dict) -> None:
 
     s1, s2 = pair_at(n)
     cfg = resolve_config(method, sets)
-    base_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t = time.perf_counter()
     out = run_matcher(method, s1, s2, cfg)
     seconds = time.perf_counter() - t
     info = out.get("info", {})
     print(json.dumps({"n1": s1.n, "n2": s2.n, "seconds": seconds, "iterations": info.get("iterations"),
-                      "s_per_it": info.get("seconds_per_iteration"), "base_mb": base_mb,
+                      "s_per_it": info.get("seconds_per_iteration"),
                       "fit_s": info.get("loop_s"), "output_s": info.get("output_s"),
                       "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                       "threads": torch.get_num_threads()}))

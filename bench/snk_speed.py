@@ -33,7 +33,7 @@ def run(method: str, args, out: str, sets: list[str], cache: str) -> list[dict]:
     from eval.runner import plan_run
 
     cmd = [sys.executable, "-m", "eval.cli", "run", "-d", args.dataset, "-m", method, "--split", args.split,
-           "--out", out, "--no-plot", "--json"]
+           "--out", out, "--no-plot"]
     cmd += ["--pair", args.pair] if args.pair else (["--pairs", str(args.pairs)] if args.pairs else [])
     cmd += [a for s in sets for a in ("--set", s)]
     env = {**os.environ, "SNK_BENCH_CACHE": cache, "SNK_BENCH_QUIET": "1"}

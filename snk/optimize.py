@@ -105,7 +105,8 @@ def reduce(x: torch.Tensor, how: str) -> torch.Tensor:
 def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=None) -> tuple[torch.Tensor, dict, dict]:
     """One evaluation of every output and loss term; returns (total loss, terms, outputs)."""
     k, tau, sim, red = cfg["k"], cfg["tau"], cfg["similarity"], cfg["reduction"]
-    timer = timer or Timers("cpu")
+    if timer is None:  # not `timer or ...`: a fresh Timers is an empty dict, hence falsy
+        timer = Timers("cpu")
     with timer("feature nets"):
         if cfg["features"] == "free":
             F1, F2 = nets.free1, nets.free2

@@ -59,3 +59,18 @@ def _compare_resume(a1, a2, cfg, tmp_path):
     assert resumed["info"]["iterations"] == 12
     np.testing.assert_allclose(resumed["info"]["loss_curve"]["total"], whole["info"]["loss_curve"]["total"], rtol=1e-5)
     np.testing.assert_allclose(resumed["X3"], whole["X3"], atol=1e-5)
+
+
+def test_stage_seconds_cover_every_iteration():
+    """The per-stage seconds stored in a row add up to (nearly) the iterations' wall time."""
+    from eval.matchers import resolve_config
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+    from snk.matcher import pair_arrays
+    from snk.optimize import fit_pair
+
+    s1, s2 = (Shape(n, *make_shape(n)[:2]) for n in ("blob_00", "blob_02"))
+    cfg = resolve_config("snk-faithful", {"iterations": 3, "width": 16, "decoder_width": 16})
+    info = fit_pair(pair_arrays(s1, cfg), pair_arrays(s2, cfg), cfg, progress=False)["info"]
+    # Measured 0.99 of the loop (machine busy); leaving out one of the three iterations gives at most about 0.7.
+    assert 0.85 * info["loop_s"] <= sum(info["stage_s"].values()) <= info["loop_s"]
