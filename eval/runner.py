@@ -21,7 +21,7 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import align_source
+from .align import ALIGN_RULES, align_source
 from .matchers import resolve_config, run_matcher, set_scratch
 from .metrics import pair_errors, pair_summary, run_summary
 
@@ -147,6 +147,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     spec = {"dataset": entry["name"], "rebuilt": bool(entry.get("rebuilt")), "method": method, "config": cfg,
             "geodesic": geodesic, "split": split, "pairs_kind": entry["pairs"]["kind"],
             "ground_truth": entry["ground_truth"]["kind"]}
+    if cfg.get("align") in ALIGN_RULES:
+        spec["align_rule"] = ALIGN_RULES[cfg["align"]]
     helpers = helper_configs(cfg)
     if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
         spec["helpers"] = helpers
@@ -156,7 +158,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
 
 def helper_configs(cfg: dict) -> dict:
     names = {cfg["start"]} if "start" in cfg else set()
-    if cfg.get("align") == "auto":
+    if cfg.get("align") in ("auto", "wks"):
         names.add("wks")
     out = {}
     for name in sorted(names):
