@@ -37,6 +37,14 @@ def test_rerun_skips_finished_pairs(tmp_path):
     assert other.rdir != plan.rdir  # another configuration is another run
 
 
+def test_auto_alignment_rule_is_part_of_the_run_key(tmp_path):
+    """Rows of the earlier `auto` rule (today's `wks`) must never be resumed into an `auto` run."""
+    auto = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path, sets={"align": "auto"})
+    wks = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path, sets={"align": "wks"})
+    assert "Chamfer" in auto.spec["align_rule"] and "align_rule" not in wks.spec
+    assert auto.rdir != wks.rdir and "wks" in auto.spec["helpers"] and "wks" in wks.spec["helpers"]
+
+
 def test_spread_sample_is_deterministic_and_spread():
     items = list(range(190))
     s = spread_sample(items, 5)
