@@ -149,6 +149,15 @@ def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=None) -> tuple[t
     return total, terms, {"X3": X3, "C12": C12, "C21": C21}
 
 
+def adam(params: list, lr: float, device: torch.device) -> torch.optim.Adam:
+    """Fused Adam (one kernel over all parameters: 10 -> 3 ms a step at 500 vertices on this CPU) where
+    this torch build has it (CPU from torch 2.4), the plain one elsewhere."""
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=device.type in ("cpu", "cuda"))
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(params, lr=lr)
+
+
 def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None, timers: Timers | None = None,
              checkpoint: str | os.PathLike | None = None, checkpoint_every: int = 25) -> dict:
     """Optimise the networks on one pair; returns the lowest-loss outputs and the loss curves.
@@ -167,8 +176,7 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
     s1, s2 = shape_tensors(shape1, cfg, device, dtype), shape_tensors(shape2, cfg, device, dtype)
     nets = SNKNets(cfg, s1["input"].shape[1], len(s1["xyz"]), len(s2["xyz"])).to(device=device, dtype=dtype)
     nets.train()
-    # fused: one kernel for all parameters instead of a loop over them (12 -> 3 ms a step at 500 vertices)
-    opt = torch.optim.Adam(nets.parameters(), lr=cfg["lr"], fused=device.type in ("cpu", "cuda"))
+    opt = adam(list(nets.parameters()), cfg["lr"], device)
     setup_s = time.perf_counter() - t0
     if progress is None:
         progress = os.environ.get("SNK_BENCH_QUIET") != "1"
