@@ -78,6 +78,6 @@ def test_fast_snk_on_a_faust_pair(tmp_path):
     assert summary["mean_error_x100"] < FIXTURE_BOUND
 
 
-# Measured 1.53 (tuning run, 300 iterations, one thread); ZoomOut from WKS gets more on FAUST_r
+# Measured 1.56 (300 iterations, one thread; 1.53 under the earlier alignment rule); ZoomOut from WKS gets more on FAUST_r
 # training pairs of two subjects, and a broken lift or frame mix-up gives errors above 10.
 FIXTURE_BOUND = 2.5
