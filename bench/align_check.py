@@ -15,13 +15,9 @@ import argparse
 import numpy as np
 
 
-def angle(R: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
-
-
 def main() -> None:
     from eval import datasets as ds
-    from eval.align import align_source, rigid_rotation
+    from eval.align import align_source, rigid_rotation, rotation_angle
     from protocols import get_protocol
 
     ap = argparse.ArgumentParser()
@@ -35,10 +31,10 @@ def main() -> None:
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
         truth = ds.pair_truth(entry, root, p)
         R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
-        R_wks = np.asarray(align_source("wks", s1, s2, truth)[1]["align_rotation"])
-        info = align_source("auto", s1, s2, truth)[1]
-        row = {"identity": angle(R_oracle), "wks": angle(R_wks.T @ R_oracle),
-               "auto": angle(np.asarray(info["align_rotation"]).T @ R_oracle)}
+        info = align_source("auto", s1, s2, truth)[1]  # records the wks candidate beside its choice
+        R_wks = np.asarray(info["align_wks_rotation"])
+        row = {"identity": rotation_angle(R_oracle), "wks": rotation_angle(R_wks.T @ R_oracle),
+               "auto": rotation_angle(np.asarray(info["align_rotation"]).T @ R_oracle)}
         rows.append(row)
         print(f"{p.shape1} {p.shape2}  " + "  ".join(f"{k} {v:6.1f}" for k, v in row.items())
               + f"  (auto chose {info['align_choice']})", flush=True)

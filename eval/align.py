@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 
 ALIGN_MODES = ("none", "oracle", "wks", "auto")
+WKS_MODES = ("wks", "auto")  # the modes that run the `wks` matcher (a helper of the run)
 # Stored in a run's key, so that rows of an earlier rule under the same mode name are never mixed in
 # (before this rule, `auto` meant today's `wks`).
 ALIGN_RULES = {"auto": "none or wks, the lower symmetric Chamfer distance"}
@@ -39,6 +40,11 @@ def trimmed_rotation(src: np.ndarray, dst: np.ndarray, keep: float = 0.5, rounds
     return R
 
 
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle of a rotation matrix in degrees (of R_a.T @ R_b: how far apart two rotations are)."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+
+
 def chamfer(src: np.ndarray, dst: np.ndarray) -> float:
     """Symmetric mean nearest-point distance between two centred point sets."""
     from scipy.spatial import cKDTree
@@ -60,7 +66,7 @@ def align_source(mode: str, shape1, shape2, truth: dict) -> tuple[object, dict]:
         return shape2, {"align": "none"}
     if mode == "oracle":
         R = rigid_rotation(shape2.verts_unit[truth["idx2"]], shape1.verts_unit[truth["idx1"]])
-    elif mode in ("wks", "auto"):
+    elif mode in WKS_MODES:
         from .matchers import resolve_config, run_matcher
 
         p2p_21 = run_matcher("wks", shape1, shape2, resolve_config("wks"))["p2p_21"]
@@ -69,7 +75,7 @@ def align_source(mode: str, shape1, shape2, truth: dict) -> tuple[object, dict]:
             kept = {"none": chamfer(shape2.verts_unit, shape1.verts_unit),
                     "wks": chamfer(shape2.verts_unit @ R, shape1.verts_unit)}
             choice = min(kept, key=kept.get)
-            info = {"align": mode, "align_choice": choice, "align_chamfer": kept}
+            info = {"align": mode, "align_choice": choice, "align_chamfer": kept, "align_wks_rotation": R.tolist()}
             if choice == "none":
                 return shape2, {**info, "align_rotation": np.eye(3).tolist()}
             return rotated(shape2, R), {**info, "align_rotation": R.tolist()}

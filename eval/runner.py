@@ -21,7 +21,7 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import ALIGN_RULES, align_source
+from .align import ALIGN_RULES, WKS_MODES, align_source
 from .matchers import resolve_config, run_matcher, set_scratch
 from .metrics import pair_errors, pair_summary, run_summary
 
@@ -158,7 +158,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
 
 def helper_configs(cfg: dict) -> dict:
     names = {cfg["start"]} if "start" in cfg else set()
-    if cfg.get("align") in ("auto", "wks"):
+    if cfg.get("align") in WKS_MODES:
         names.add("wks")
     out = {}
     for name in sorted(names):

@@ -6,11 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval.align import align_source, chamfer, rigid_rotation
-
-
-def _angle(R: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+from eval.align import align_source, chamfer, rigid_rotation, rotation_angle
 
 
 def test_chamfer_is_zero_on_itself_and_grows_with_a_turn():
@@ -38,11 +34,12 @@ def test_auto_alignment_avoids_the_bad_candidate(data_root, pair, choice):
     R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
     _, info_wks = align_source("wks", s1, s2, truth)
     aligned, info = align_source("auto", s1, s2, truth)
+    assert np.allclose(info["align_wks_rotation"], info_wks["align_rotation"])  # the candidate it weighed
     R = np.asarray(info["align_rotation"])
     assert info["align_choice"] == choice
     assert np.allclose(aligned.verts_unit, s2.verts_unit @ R)
     # measured: 1.0 (003/045) and 20.7 (078/079) degrees from the oracle rotation, against 150.7 and 113.2
     # for the rejected candidate
-    assert _angle(R.T @ R_oracle) < 30
-    rejected = np.eye(3) if choice == "wks" else np.asarray(info_wks["align_rotation"])
-    assert _angle(rejected.T @ R_oracle) > 90
+    assert rotation_angle(R.T @ R_oracle) < 30
+    rejected = np.eye(3) if choice == "wks" else np.asarray(info["align_wks_rotation"])
+    assert rotation_angle(rejected.T @ R_oracle) > 90
