@@ -1,7 +1,9 @@
 """SNK end to end on a small built-in pair: the loss falls and the map beats ZoomOut's on that pair.
 
-Measured with 40 iterations (seed 0): error 1.73 x100 on blob_00,blob_02, loss 94.2 -> 18.2; ZoomOut
-gets 4.18 and nearest neighbour in space more on the same pair.
+Measured with 40 iterations: seed 0 gives error 1.73 x100 on blob_00,blob_02 here (loss 94.2 -> 22.5)
+and 3.29 on the CI machine; seeds 0-16 here give 0.07 to 3.92. The fit is chaotic in float rounding
+(CPU, thread count), so the bound is ZoomOut's error on the same pair (4.18), with that spread
+under it.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ def test_snk_reduces_loss_and_matches_well(tmp_path):
     assert len(curve) == 40 and row["info"]["iterations"] == 40
     assert min(curve) < 0.4 * curve[0]
     assert set(row["info"]["loss_curve"]) == {"total", "mse", "fmap", "cycle", "primo"}
-    assert summary["mean_error_x100"] < 3.0
+    assert summary["mean_error_x100"] < 4.18
     X3 = store.load_arrays(plan.rdir, row["pair_id"])["X3"]
     assert X3.shape == (row["n2"], 3)
     assert row["align"] == "none"  # the synthetic set is pre-aligned, so the protocol default is none
