@@ -1,7 +1,7 @@
 """SNK faithful against SNK fast on the same pairs: time per iteration (split by stage), iterations,
 time per pair, peak memory, mean error, and the ratios fast / faithful.
 
-    SNK_BENCH_DATA=/path/to/data python bench/snk_speed.py [--dataset fixture] [--pair A,B | --pairs N]
+    SNK_BENCH_DATA=/path/to/data python bench/snk_speed.py [--dataset fixture] [--pair A,B ... | --pairs N]
         [--split test] [--probe-iterations 20] [--faithful-out DIR] [--threads 2]
         [--faithful-set KEY=VALUE ...] [--fast-set KEY=VALUE ...]
 
@@ -28,26 +28,28 @@ from pathlib import Path
 STAGES = ("feature nets", "fmap layer", "soft maps", "encoder", "decoder", "losses", "primo", "backward", "optimiser")
 
 
-def run(method: str, args, out: str, sets: list[str], cache: str) -> list[dict]:
+def run(method: str, args, out: str, sets: list[str], cache: str, pairs: list | None = None) -> list[dict]:
+    """`snk-bench run` of METHOD in a fresh process per pair (each with its own empty operator cache)."""
     from eval import store
+    from eval.matchers import parse_value
     from eval.runner import plan_run
 
-    cmd = [sys.executable, "-m", "eval.cli", "run", "-d", args.dataset, "-m", method, "--split", args.split,
-           "--out", out, "--no-plot"]
-    cmd += ["--pair", args.pair] if args.pair else (["--pairs", str(args.pairs)] if args.pairs else [])
-    cmd += [a for s in sets for a in ("--set", s)]
-    env = {**os.environ, "SNK_BENCH_CACHE": cache, "SNK_BENCH_QUIET": "1"}
-    if args.threads:
-        env["OMP_NUM_THREADS"] = str(args.threads)
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    if res.returncode != 0:
-        sys.exit(f"{method} failed:\n{res.stderr[-2000:]}")
-    from eval.matchers import parse_value
-
-    plan = plan_run(args.dataset, method, {k: parse_value(v) for k, v in (s.split("=", 1) for s in sets)},
-                    args.pairs, args.pair, out=Path(out), split=args.split)
-    wanted = {p.id for p in plan.pairs}
-    rows = [r for r in store.load_rows(plan.rdir) if r["pair_id"] in wanted]
+    rows = []
+    for i, pair in enumerate(pairs or args.pair or [None]):
+        cmd = [sys.executable, "-m", "eval.cli", "run", "-d", args.dataset, "-m", method, "--split", args.split,
+               "--out", out, "--no-plot"]
+        cmd += ["--pair", pair] if pair else (["--pairs", str(args.pairs)] if args.pairs else [])
+        cmd += [a for s in sets for a in ("--set", s)]
+        env = {**os.environ, "SNK_BENCH_CACHE": f"{cache}-{i}", "SNK_BENCH_QUIET": "1"}
+        if args.threads:
+            env["OMP_NUM_THREADS"] = str(args.threads)
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if res.returncode != 0:
+            sys.exit(f"{method} failed:\n{res.stderr[-2000:]}")
+        plan = plan_run(args.dataset, method, {k: parse_value(v) for k, v in (s.split("=", 1) for s in sets)},
+                        None if pair else args.pairs, pair, out=Path(out), split=args.split)
+        wanted = {p.id for p in plan.pairs}
+        rows += [r for r in store.load_rows(plan.rdir) if r["pair_id"] in wanted]
     failed = [r["pair_id"] for r in rows if r["status"] != "ok"]
     if failed:
         sys.exit(f"{method}: pairs failed: {failed}")
@@ -64,10 +66,27 @@ def summary(rows: list[dict]) -> dict:
                        for k in STAGES}, "fit_vertices": rows[0]["info"].get("fit_vertices")}
 
 
+def print_pairs(faithful_rows: list[dict], fast_rows: list[dict]) -> None:
+    """Pair by pair: mean (median) error of each mode, their ratio, and how many pairs fast is within 10 %."""
+    by_id = {r["pair_id"]: r for r in faithful_rows}
+    print(f"{'pair':<28}{'faithful':>16}{'fast':>16}{'fast/faithful':>15}{'faithful its':>14}{'fast s':>8}")
+    ratios = []
+    for r in fast_rows:
+        f = by_id[r["pair_id"]]
+        ratios.append(r["mean_error_x100"] / f["mean_error_x100"])
+        print(f"{r['pair_id']:<28}{f['mean_error_x100']:9.2f} ({f['median_error_x100']:4.2f}){r['mean_error_x100']:9.2f} "
+              f"({r['median_error_x100']:4.2f}){ratios[-1]:15.3f}{f['info']['iterations']:14d}{r['timings']['total_s']:8.1f}")
+    means = [sum(r["mean_error_x100"] for r in rows) / len(rows) for rows in (faithful_rows, fast_rows)]
+    print(f"{'mean':<28}{means[0]:16.2f}{means[1]:16.2f}{means[1] / means[0]:15.3f}")
+    print(f"median of the pair ratios {sorted(ratios)[len(ratios) // 2]:.3f}; fast within 10 % of faithful "
+          f"(or better) on {sum(x <= 1.1 for x in ratios)} of {len(ratios)} pairs")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--dataset", default="fixture")
-    ap.add_argument("--pair", default=None, help="A,B (default: all pairs of the split, or --pairs N of them)")
+    ap.add_argument("--pair", action="append", default=None,
+                    help="A,B; repeat for a sample (default: all pairs of the split, or --pairs N of them)")
     ap.add_argument("--pairs", type=int, default=None)
     ap.add_argument("--split", default="test")
     ap.add_argument("--probe-iterations", type=int, default=20)
@@ -83,13 +102,15 @@ def main() -> None:
             return os.path.join(tmp, name + "-cache"), os.path.join(tmp, name + "-results")
 
         cache, out = fresh("probe")
-        probe = summary(run("snk-faithful", args, out, [f"iterations={args.probe_iterations}", "patience=100000"], cache))
+        probe = summary(run("snk-faithful", args, out, [f"iterations={args.probe_iterations}", "patience=100000"], cache,
+                            pairs=args.pair[:1] if args.pair else None))
         cache, out = fresh("faithful")
-        faithful = summary(run("snk-faithful", args, args.faithful_out or out, args.faithful_set, cache))
+        faithful_rows = run("snk-faithful", args, args.faithful_out or out, args.faithful_set, cache)
         cache, out = fresh("fast")
-        fast = summary(run("snk", args, out, args.fast_set, cache))
+        fast_rows = run("snk", args, out, args.fast_set, cache)
+        faithful, fast = summary(faithful_rows), summary(fast_rows)
 
-    n = f"{args.pair or (str(args.pairs) + ' pairs' if args.pairs else 'all pairs')}"
+    n = ", ".join(args.pair) if args.pair else (f"{args.pairs} pairs" if args.pairs else "all pairs")
     print(f"SNK faithful vs fast on {args.dataset} ({args.split}: {n}); {os.cpu_count()} cores, "
           f"threads {fast['threads']}; fast mode fits on {fast['fit_vertices']} vertices")
     print(f"{'':<22}{'s/it':>8}{'its':>7}{'s/pair':>9}{'peak MB':>9}{'mean x100':>11}")
@@ -106,6 +127,8 @@ def main() -> None:
           f"s/pair {fast['s_per_pair'] / projected:.4f} (vs projected), {fast['s_per_pair'] / faithful['s_per_pair']:.4f} "
           f"(vs {'stored' if args.faithful_out else 'measured'}), peak {fast['peak_mb'] / faithful['peak_mb']:.2f}, "
           f"error {fast['error'] / faithful['error']:.3f}")
+    if len(fast_rows) > 1:
+        print_pairs(faithful_rows, fast_rows)
     print("stage split, s/iteration:   " + "  ".join(f"{k}" for k in STAGES))
     for label, s in (("faithful probe", probe), ("fast", fast)):
         print(f"  {label:<15}" + "  ".join(f"{s['stages'][k]:.3f}" for k in STAGES))
