@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,9 @@ def read_index_file(path: str | Path, n_verts: int, expected_len: int | None = N
     if not path.is_file():
         raise DataError(f"{path}: ground-truth file not found")
     try:
-        raw = np.loadtxt(path, dtype=np.float64, ndmin=1)
+        with warnings.catch_warnings():  # an empty file is reported below, as a DataError naming it
+            warnings.filterwarnings("ignore", message="loadtxt: input contained no data")
+            raw = np.loadtxt(path, dtype=np.float64, ndmin=1)
     except Exception as exc:
         raise DataError(f"{path}: cannot read ground truth ({exc})") from None
     if raw.ndim != 1 or raw.size == 0:
