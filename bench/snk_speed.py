@@ -2,7 +2,7 @@
 time per pair, peak memory, mean error, and the ratios fast / faithful.
 
     SNK_BENCH_DATA=/path/to/data python bench/snk_speed.py [--dataset fixture] [--pair A,B ... | --pairs N]
-        [--split test] [--probe-iterations 20] [--faithful-out DIR] [--threads 2]
+        [--split test] [--probe-iterations 20] [--faithful-out DIR] [--fast-out DIR] [--threads 2]
         [--faithful-set KEY=VALUE ...] [--fast-set KEY=VALUE ...]
 
 Each run is a `snk-bench run` in a fresh process with an empty operator cache (so preprocessing is
@@ -12,7 +12,8 @@ paid and each peak is its own):
   2. faithful: `snk-faithful` in full (1000 iterations or the early stop). At about an hour a pair on
      a CPU, point --faithful-out at the results folder of an earlier faithful run: finished pairs are
      read from there (their time is the time they took then) and only missing pairs are computed;
-  3. fast: `snk` in full, computed now.
+  3. fast: `snk` in full, computed now, or read from --fast-out where that folder has the pair (for
+     a table of errors from stored runs; their seconds are then the stored runs' own).
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ def main() -> None:
     ap.add_argument("--split", default="test")
     ap.add_argument("--probe-iterations", type=int, default=20)
     ap.add_argument("--faithful-out", default=None, help="results folder holding (or to hold) the faithful rows")
+    ap.add_argument("--fast-out", default=None, help="results folder holding (or to hold) the fast rows")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--faithful-set", action="append", default=[], metavar="KEY=VALUE",
                     help="options for the faithful run (a bounded comparison; the default is the paper's)")
@@ -107,7 +109,7 @@ def main() -> None:
         cache, out = fresh("faithful")
         faithful_rows = run("snk-faithful", args, args.faithful_out or out, args.faithful_set, cache)
         cache, out = fresh("fast")
-        fast_rows = run("snk", args, out, args.fast_set, cache)
+        fast_rows = run("snk", args, args.fast_out or out, args.fast_set, cache)
         faithful, fast = summary(faithful_rows), summary(fast_rows)
 
     n = ", ".join(args.pair) if args.pair else (f"{args.pairs} pairs" if args.pairs else "all pairs")
@@ -115,7 +117,8 @@ def main() -> None:
           f"threads {fast['threads']}; fast mode fits on {fast['fit_vertices']} vertices")
     print(f"{'':<22}{'s/it':>8}{'its':>7}{'s/pair':>9}{'peak MB':>9}{'mean x100':>11}")
     for label, s in ((f"faithful probe ({args.probe_iterations} it)", probe),
-                     ("faithful" + (" (stored)" if args.faithful_out else ""), faithful), ("fast", fast)):
+                     ("faithful" + (" (stored)" if args.faithful_out else ""), faithful),
+                     ("fast" + (" (stored)" if args.fast_out else ""), fast)):
         print(f"{label:<22}{s['s_per_it']:8.3f}{s['iterations']:7.0f}{s['s_per_pair']:9.1f}{s['peak_mb']:9.0f}"
               f"{s['error']:11.2f}")
     # The probe's own overhead (preprocessing, output map): a resumed stored run's wall time covers only
@@ -130,7 +133,7 @@ def main() -> None:
     if len(fast_rows) > 1:
         print_pairs(faithful_rows, fast_rows)
     print("stage split, s/iteration:   " + "  ".join(f"{k}" for k in STAGES))
-    for label, s in (("faithful probe", probe), ("fast", fast)):
+    for label, s in (("faithful probe", probe), ("fast" + (" (stored)" if args.fast_out else ""), fast)):
         print(f"  {label:<15}" + "  ".join(f"{s['stages'][k]:.3f}" for k in STAGES))
     print(json.dumps({"probe": probe, "faithful": faithful, "fast": fast}))
 
