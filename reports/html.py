@@ -85,7 +85,7 @@ def write_html(out: Path, dest_dir: Path, gallery: bool = True, data_root: str |
     from .pictures import pick_pairs, render_pair
 
     dest_dir.mkdir(parents=True, exist_ok=True)
-    wide, runs = leaderboard(out)
+    wide, runs = leaderboard(out, coverage=True)
     classes = ["quoted" if k.startswith("quoted") else "peer" if "peer" in k else "" for k in wide["kind"]]
     parts = [f"<h1>snk-bench report</h1><p>From the stored rows under <code>{html.escape(str(out))}</code>. "
              "Mean geodesic error x100 (Princeton protocol). Rows marked quoted are the papers' numbers, "

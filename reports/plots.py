@@ -20,7 +20,7 @@ def stored_curves(out: Path) -> dict[str, list[tuple[str, np.ndarray, int]]]:
         if not ok:
             continue
         errs = np.concatenate([store.load_arrays(rdir, r["pair_id"])["errors"] for r in ok])
-        by_ds.setdefault(dataset_label(spec["dataset"], spec.get("rebuilt", False)), []).append(
+        by_ds.setdefault(dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test")), []).append(
             (run_label(spec), errs, len(ok)))
     return by_ds
 

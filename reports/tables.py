@@ -38,8 +38,10 @@ def measured_kind(method: str) -> str:
         return "measured"
 
 
-def dataset_label(name: str, rebuilt: bool) -> str:
-    return f"{name} (rebuilt)" if rebuilt and "rebuilt" not in name else name
+def dataset_label(name: str, rebuilt: bool, split: str = "test") -> str:
+    """The column a run belongs to: runs on another split than the test one get a column of their own."""
+    label = f"{name} (rebuilt)" if rebuilt and "rebuilt" not in name else name
+    return label if split == "test" else f"{label} ({split})"
 
 
 def total_pairs(dataset: str, split: str = "test") -> int | None:
@@ -69,7 +71,7 @@ def collect_runs(out: Path) -> pd.DataFrame:
         sampled = n_total is None or len(ok) < n_total
         flips = [r.get("mean_error_flip_x100") for r in ok]
         records.append({
-            "dataset": dataset_label(spec["dataset"], spec.get("rebuilt", False)),
+            "dataset": dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test")),
             "method": run_label(spec), "kind": measured_kind(spec["method"]), "run": rdir.name, "path": str(rdir),
             "pairs": len(ok), "pairs_total": n_total, "failed": sum(r.get("status") == "failed" for r in rows),
             "mean_error_x100": float(100 * allerr.mean()) if len(allerr) else np.nan,
@@ -97,13 +99,26 @@ def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
     return q[["dataset", "method", "kind", "mean_error_x100"]]
 
 
-def leaderboard(out: Path, with_quoted: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(wide table: methods x datasets of mean error x100, long table of every measured run)."""
+def coverage_cell(mean: float, pairs: int, total: int | None) -> str:
+    """A leaderboard cell; a run over part of the split says how many pairs it covers."""
+    partial = total is not None and not pd.isna(total) and pairs < total
+    return _fmt(float(mean)) + (f" ({pairs}/{int(total)} pairs)" if partial else "")
+
+
+def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(wide table: methods x datasets of mean error x100, long table of every measured run).
+
+    With `coverage`, the cells are text and a run over part of its split is marked '(n/N pairs)'.
+    """
     runs = collect_runs(out)
-    frames = [runs[["dataset", "method", "kind", "mean_error_x100"]]] if len(runs) else []
+    cols = ["dataset", "method", "kind", "mean_error_x100"]
+    frames = [runs[cols].copy()] if len(runs) else []
+    if coverage and frames:
+        frames[0]["mean_error_x100"] = [coverage_cell(m, p, t) for m, p, t in
+                                        zip(runs["mean_error_x100"], runs["pairs"], runs["pairs_total"])]
     if with_quoted:
-        frames.append(quoted_rows())
-    both = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["dataset", "method", "kind", "mean_error_x100"])
+        frames.append(quoted_rows().astype({"mean_error_x100": object}) if coverage else quoted_rows())
+    both = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols)
     wide = both.pivot_table(index=["kind", "method"], columns="dataset", values="mean_error_x100", aggfunc="first")
     wide = wide.reset_index().sort_values(["kind", "method"], key=lambda s: s.map(_kind_order) if s.name == "kind" else s)
     return wide.reset_index(drop=True), runs
@@ -155,7 +170,7 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
 
 
 def render(out: Path, fmt: str = "md", with_quoted: bool = True) -> str:
-    wide, runs = leaderboard(out, with_quoted)
+    wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"))
     det = details(runs)
     if fmt == "csv":
         return det.to_csv(index=False) + "\n" + wide.to_csv(index=False)

@@ -14,10 +14,12 @@ def test_report_formats_from_stored_rows(tmp_path):
         execute(plan_run("synthetic", method, pairs=3, out=tmp_path), progress=False)
     md = render(tmp_path, "md")
     assert "| measured | nn-xyz |" in md and "| measured | wks |" in md
+    assert md.count(" (3/15 pairs) |") == 2  # runs over part of the split say so in the leaderboard
     assert "quoted: SNK paper" in md  # the paper's rows, marked
     data = json.loads(render(tmp_path, "json"))
     measured = [r for r in data["runs"] if r["dataset"] == "synthetic"]
     assert {r["method"] for r in measured} == {"nn-xyz", "wks"} and all(r["pairs"] == 3 for r in measured)
+    assert all(isinstance(r["synthetic"], float) for r in data["leaderboard"] if r["kind"] == "measured")
     assert "\\begin{tabular}" in render(tmp_path, "tex")
     assert "mean_error_x100" in render(tmp_path, "csv")
     assert "quoted" not in render(tmp_path, "md", with_quoted=False).split("## Measured")[0].replace("quoted rows", "")
@@ -57,3 +59,15 @@ def test_show_renders_a_stored_pair(tmp_path):
     missing = CliRunner().invoke(main, ["show", "-d", "synthetic", "-m", "nn-xyz", "--pair", "blob_01,blob_02",
                                         "--out", str(tmp_path)])
     assert missing.exit_code != 0 and "not stored" in missing.output
+
+
+def test_training_runs_get_their_own_column(data_root, tmp_path):
+    """A run on FAUST_r's training shapes is never shown as a FAUST_r (test) number."""
+    execute(plan_run("faust", "nn-xyz", pair="tr_reg_000,tr_reg_001", split="train", out=tmp_path,
+                     data_root=str(data_root)), progress=False)
+    execute(plan_run("faust", "nn-xyz", pair="tr_reg_080,tr_reg_081", out=tmp_path, data_root=str(data_root)),
+            progress=False)
+    header = next(line for line in render(tmp_path, "md", with_quoted=False).splitlines() if line.startswith("| kind"))
+    assert "| FAUST_r |" in header and "| FAUST_r (train) |" in header
+    runs = {r["dataset"]: r for r in json.loads(render(tmp_path, "json"))["runs"]}
+    assert runs["FAUST_r"]["pairs_total"] == 190 and runs["FAUST_r (train)"]["pairs_total"] == 3160
