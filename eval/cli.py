@@ -145,12 +145,17 @@ def methods():
               help="Results folder to read (default: $SNK_BENCH_RESULTS or ./snk-results).")
 @click.option("--no-quoted", is_flag=True, help="Leave out the papers' quoted numbers.")
 @click.option("--no-gallery", is_flag=True, help="html: leave out the pictures of best, median and worst pairs.")
+@click.option("--pairs-of", default=None, metavar="LABEL",
+              help="Restrict every run to the pairs the run LABEL (as the leaderboard names it, e.g. snk) has "
+                   "finished: methods on the same pairs while one is still running. Not for html.")
 @DATA_ROOT
-def report(fmt, output, results, no_quoted, no_gallery, data_root):
+def report(fmt, output, results, no_quoted, no_gallery, pairs_of, data_root):
     """Leaderboard from stored rows only: methods x datasets, with quoted published rows marked as quoted."""
     from .store import results_root
 
     root = results_root(results)
+    if fmt == "html" and pairs_of:
+        raise click.UsageError("--pairs-of applies to md, tex, csv and json reports")
     if fmt == "html":
         from reports.html import write_html
 
@@ -159,7 +164,10 @@ def report(fmt, output, results, no_quoted, no_gallery, data_root):
         return
     from reports.tables import render
 
-    text = render(root, fmt, with_quoted=not no_quoted)
+    try:
+        text = render(root, fmt, with_quoted=not no_quoted, pairs_of=pairs_of)
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
     if output:
         Path(output).write_text(text)
         click.echo(f"wrote {output}")

@@ -55,11 +55,27 @@ def total_pairs(dataset: str, split: str = "test") -> int | None:
         return None
 
 
-def collect_runs(out: Path) -> pd.DataFrame:
-    """One row per stored run: its summary over every pair stored for it."""
+def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
+    """One row per stored run: its summary over every pair stored for it.
+
+    `pairs_of` (a run label, as the leaderboard names it) restricts every run of a dataset to the pairs
+    that run has finished, to compare methods on the same pairs while one of them is still running;
+    datasets without such a run are left out.
+    """
+    stored = [(rdir, spec, store.load_rows(rdir)) for rdir, spec in store.iter_runs(out)]
+    label = lambda spec: dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test"))  # noqa: E731
+    ref: dict[str, set] = {}
+    if pairs_of:
+        for rdir, spec, rows in stored:
+            ids = {r["pair_id"] for r in rows if r.get("status") == "ok"}
+            if run_label(spec) == pairs_of and len(ids) > len(ref.get(label(spec), ())):
+                ref[label(spec)] = ids
     records = []
-    for rdir, spec in store.iter_runs(out):
-        rows = store.load_rows(rdir)
+    for rdir, spec, rows in stored:
+        if pairs_of:
+            if label(spec) not in ref:
+                continue
+            rows = [r for r in rows if r["pair_id"] in ref[label(spec)]]
         ok = [r for r in rows if r.get("status") == "ok"]
         if not rows:
             continue
@@ -67,11 +83,11 @@ def collect_runs(out: Path) -> pd.DataFrame:
         allerr = np.concatenate(errs) if errs else np.array([])
         means = [100 * e.mean() for e in errs]
         counts = [len(e) for e in errs]
-        n_total = total_pairs(spec["dataset"], spec.get("split", "test"))
+        n_total = len(ref[label(spec)]) if pairs_of else total_pairs(spec["dataset"], spec.get("split", "test"))
         sampled = n_total is None or len(ok) < n_total
         flips = [r.get("mean_error_flip_x100") for r in ok]
         records.append({
-            "dataset": dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test")),
+            "dataset": label(spec),
             "method": run_label(spec), "kind": measured_kind(spec["method"]), "run": rdir.name, "path": str(rdir),
             "pairs": len(ok), "pairs_total": n_total, "failed": sum(r.get("status") == "failed" for r in rows),
             "mean_error_x100": float(100 * allerr.mean()) if len(allerr) else np.nan,
@@ -105,12 +121,13 @@ def coverage_cell(mean: float, pairs: int, total: int | None) -> str:
     return _fmt(float(mean)) + (f" ({pairs}/{int(total)} pairs)" if partial else "")
 
 
-def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False,
+                pairs_of: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(wide table: methods x datasets of mean error x100, long table of every measured run).
 
     With `coverage`, the cells are text and a run over part of its split is marked '(n/N pairs)'.
     """
-    runs = collect_runs(out)
+    runs = collect_runs(out, pairs_of)
     cols = ["dataset", "method", "kind", "mean_error_x100"]
     frames = [runs[cols].copy()] if len(runs) else []
     if coverage and frames:
@@ -169,8 +186,10 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines)
 
 
-def render(out: Path, fmt: str = "md", with_quoted: bool = True) -> str:
-    wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"))
+def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str | None = None) -> str:
+    wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"), pairs_of=pairs_of)
+    if pairs_of and not len(runs):
+        raise ValueError(f"no stored run is labelled {pairs_of!r} (the leaderboard's method column names runs)")
     det = details(runs)
     if fmt == "csv":
         return det.to_csv(index=False) + "\n" + wide.to_csv(index=False)
@@ -183,5 +202,6 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True) -> str:
         return to_latex(wide, cap) + "\n\n" + to_latex(det, "Measured runs: error, AUC, pairs evaluated, runtime")
     return (f"## Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n\n## Measured runs\n\n"
             f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "
-            f"ci95: bootstrap over pairs when a run covers a sample; seconds per pair = preprocessing + matching.\n\n"
+            f"ci95: bootstrap over pairs when a run covers a sample; seconds per pair = preprocessing + matching."
+            + (f" Every run restricted to the pairs that {pairs_of} has finished." if pairs_of else "") + "\n\n"
             f"{to_markdown(det)}\n")

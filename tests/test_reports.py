@@ -71,3 +71,23 @@ def test_training_runs_get_their_own_column(data_root, tmp_path):
     assert "| FAUST_r |" in header and "| FAUST_r (train) |" in header
     runs = {r["dataset"]: r for r in json.loads(render(tmp_path, "json"))["runs"]}
     assert runs["FAUST_r"]["pairs_total"] == 190 and runs["FAUST_r (train)"]["pairs_total"] == 3160
+
+
+def test_pairs_of_compares_runs_on_the_same_pairs(tmp_path):
+    """`--pairs-of`: every run restricted to the pairs one (still running) method has finished."""
+    import pytest
+
+    from eval import store
+
+    full = plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path)
+    execute(full, progress=False)
+    rows = {r["pair_id"]: r for r in store.load_rows(full.rdir)}
+    one = sorted(rows)[1]
+    execute(plan_run("synthetic", "wks", pair=one.replace("__", ","), out=tmp_path), progress=False)
+    runs = {r["method"]: r for r in json.loads(render(tmp_path, "json", pairs_of="wks"))["runs"]}
+    assert runs["nn-xyz"]["pairs"] == 1 and runs["nn-xyz"]["pairs_total"] == 1
+    assert abs(runs["nn-xyz"]["mean_error_x100"] - rows[one]["mean_error_x100"]) < 1e-9
+    unrestricted = {r["method"]: r["pairs"] for r in json.loads(render(tmp_path, "json"))["runs"]}
+    assert unrestricted == {"nn-xyz": 3, "wks": 1}
+    with pytest.raises(ValueError, match="no stored run is labelled"):
+        render(tmp_path, "md", pairs_of="snk")
