@@ -9,7 +9,7 @@ import numpy as np
 from eval import store
 from eval.metrics import PRINCETON_T, curve
 
-from .tables import dataset_label, run_label
+from .tables import run_dataset_label, run_label
 
 
 def stored_curves(out: Path) -> dict[str, list[tuple[str, np.ndarray, int]]]:
@@ -20,8 +20,7 @@ def stored_curves(out: Path) -> dict[str, list[tuple[str, np.ndarray, int]]]:
         if not ok:
             continue
         errs = np.concatenate([store.load_arrays(rdir, r["pair_id"])["errors"] for r in ok])
-        by_ds.setdefault(dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test")), []).append(
-            (run_label(spec), errs, len(ok)))
+        by_ds.setdefault(run_dataset_label(spec), []).append((run_label(spec), errs, len(ok)))
     return by_ds
 
 

@@ -44,6 +44,11 @@ def dataset_label(name: str, rebuilt: bool, split: str = "test") -> str:
     return label if split == "test" else f"{label} ({split})"
 
 
+def run_dataset_label(spec: dict) -> str:
+    """The leaderboard column of a stored run, from its spec."""
+    return dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test"))
+
+
 def total_pairs(dataset: str, split: str = "test") -> int | None:
     """The protocol's pair count, where its data is reachable (for 'n of N' in tables)."""
     from eval import datasets as ds
@@ -63,19 +68,19 @@ def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
     datasets without such a run are left out.
     """
     stored = [(rdir, spec, store.load_rows(rdir)) for rdir, spec in store.iter_runs(out)]
-    label = lambda spec: dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test"))  # noqa: E731
     ref: dict[str, set] = {}
     if pairs_of:
         for rdir, spec, rows in stored:
-            ids = {r["pair_id"] for r in rows if r.get("status") == "ok"}
-            if run_label(spec) == pairs_of and len(ids) > len(ref.get(label(spec), ())):
-                ref[label(spec)] = ids
+            ids, col = {r["pair_id"] for r in rows if r.get("status") == "ok"}, run_dataset_label(spec)
+            if run_label(spec) == pairs_of and len(ids) > len(ref.get(col, ())):
+                ref[col] = ids
     records = []
     for rdir, spec, rows in stored:
+        col = run_dataset_label(spec)
         if pairs_of:
-            if label(spec) not in ref:
+            if col not in ref:
                 continue
-            rows = [r for r in rows if r["pair_id"] in ref[label(spec)]]
+            rows = [r for r in rows if r["pair_id"] in ref[col]]
         ok = [r for r in rows if r.get("status") == "ok"]
         if not rows:
             continue
@@ -83,11 +88,11 @@ def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
         allerr = np.concatenate(errs) if errs else np.array([])
         means = [100 * e.mean() for e in errs]
         counts = [len(e) for e in errs]
-        n_total = len(ref[label(spec)]) if pairs_of else total_pairs(spec["dataset"], spec.get("split", "test"))
+        n_total = len(ref[col]) if pairs_of else total_pairs(spec["dataset"], spec.get("split", "test"))
         sampled = n_total is None or len(ok) < n_total
         flips = [r.get("mean_error_flip_x100") for r in ok]
         records.append({
-            "dataset": label(spec),
+            "dataset": col,
             "method": run_label(spec), "kind": measured_kind(spec["method"]), "run": rdir.name, "path": str(rdir),
             "pairs": len(ok), "pairs_total": n_total, "failed": sum(r.get("status") == "failed" for r in rows),
             "mean_error_x100": float(100 * allerr.mean()) if len(allerr) else np.nan,
