@@ -179,17 +179,20 @@ def report(fmt, output, results, no_quoted, no_gallery, pairs_of, data_root):
 @click.option("--dataset", "-d", "dsets", multiple=True, help="Only these datasets (default: all stored).")
 @click.option("--dest", type=click.Path(file_okay=False), default=None, help="Folder for the figures (default: <out>/plots).")
 @click.option("--t-max", type=float, default=0.25, show_default=True, help="Right end of the error axis.")
+@click.option("--pairs-of", default=None, metavar="LABEL",
+              help="Every curve over only the pairs the run LABEL (e.g. snk) has finished, as report --pairs-of.")
 @OUT
-def plot(dsets, dest, t_max, out):
+def plot(dsets, dest, t_max, pairs_of, out):
     """Cumulative error curves (PNG and PDF), one figure per dataset with every stored run on it."""
     from reports.plots import plot_curves
 
     from .store import results_root
 
     root = results_root(out)
-    paths = plot_curves(root, Path(dest) if dest else root / "plots", list(dsets) or None, t_max)
+    paths = plot_curves(root, Path(dest) if dest else root / "plots", list(dsets) or None, t_max, pairs_of)
     if not paths:
-        raise click.ClickException(f"no stored results under {root}")
+        raise click.ClickException(f"no stored results under {root}"
+                                   + (f" for a run labelled {pairs_of!r}" if pairs_of else ""))
     for p in paths:
         click.echo(str(p))
 

@@ -60,6 +60,16 @@ def total_pairs(dataset: str, split: str = "test") -> int | None:
         return None
 
 
+def pairs_finished_by(stored: list[tuple[Path, dict, list[dict]]], label: str) -> dict[str, set]:
+    """Dataset column -> ids of the pairs the run `label` has finished (its largest run, if several)."""
+    ref: dict[str, set] = {}
+    for _, spec, rows in stored:
+        ids, col = {r["pair_id"] for r in rows if r.get("status") == "ok"}, run_dataset_label(spec)
+        if run_label(spec) == label and len(ids) > len(ref.get(col, ())):
+            ref[col] = ids
+    return ref
+
+
 def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
     """One row per stored run: its summary over every pair stored for it.
 
@@ -68,12 +78,7 @@ def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
     datasets without such a run are left out.
     """
     stored = [(rdir, spec, store.load_rows(rdir)) for rdir, spec in store.iter_runs(out)]
-    ref: dict[str, set] = {}
-    if pairs_of:
-        for rdir, spec, rows in stored:
-            ids, col = {r["pair_id"] for r in rows if r.get("status") == "ok"}, run_dataset_label(spec)
-            if run_label(spec) == pairs_of and len(ids) > len(ref.get(col, ())):
-                ref[col] = ids
+    ref = pairs_finished_by(stored, pairs_of) if pairs_of else {}
     records = []
     for rdir, spec, rows in stored:
         col = run_dataset_label(spec)

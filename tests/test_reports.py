@@ -91,3 +91,21 @@ def test_pairs_of_compares_runs_on_the_same_pairs(tmp_path):
     assert unrestricted == {"nn-xyz": 3, "wks": 1}
     with pytest.raises(ValueError, match="no stored run is labelled"):
         render(tmp_path, "md", pairs_of="snk")
+
+
+def test_plot_pairs_of_draws_every_curve_over_the_same_pairs(tmp_path):
+    """`plot --pairs-of`: each curve holds the per-point errors of only the pairs the named run finished."""
+    import numpy as np
+
+    from eval import store
+    from reports.plots import stored_curves
+
+    full = plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path)
+    execute(full, progress=False)
+    one = sorted(r["pair_id"] for r in store.load_rows(full.rdir))[2]
+    execute(plan_run("synthetic", "wks", pair=one.replace("__", ","), out=tmp_path), progress=False)
+    curves = {label: (errs, n) for label, errs, n in stored_curves(tmp_path, pairs_of="wks")["synthetic"]}
+    assert curves["nn-xyz"][1] == 1 and curves["wks"][1] == 1
+    assert np.array_equal(curves["nn-xyz"][0], store.load_arrays(full.rdir, one)["errors"])
+    assert {n for _, _, n in stored_curves(tmp_path)["synthetic"]} == {3, 1}
+    assert stored_curves(tmp_path, pairs_of="snk") == {}

@@ -29,8 +29,6 @@ def test_snk_reduces_loss_and_matches_well(tmp_path):
 
 def test_checkpoint_resume_gives_the_uninterrupted_result(tmp_path):
     """An SNK pair stopped part-way continues from its checkpoint to the same outputs."""
-    import numpy as np
-
     from eval.matchers import resolve_config
     from eval.shapes import Shape
     from eval.synthetic import make_shape

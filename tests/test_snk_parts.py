@@ -9,7 +9,6 @@ import torch
 from eval.shapes import Shape
 from eval.synthetic import make_shape
 from snk.decoder import PrismDecoder, nearest_rotation
-from snk.diffusion_net import Ops
 from snk.fmap import fmap_from_soft, soft_map, solve_fmap
 from snk.geometry import interior_edges, vertex_normals
 from snk.matcher import ABLATIONS, FAST_DEFAULTS, SNK_DEFAULTS, pair_arrays

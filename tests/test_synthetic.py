@@ -16,7 +16,7 @@ def test_shapes_are_small_distinct_and_watertight():
         _, counts = np.unique(edges, axis=0, return_counts=True)
         assert np.all(counts == 2)  # closed manifold surface
         assert len(verts) - len(np.unique(edges, axis=0)) + len(faces) == 2  # sphere topology
-    (_, f0, vts0), (_, f1, vts1) = shapes[0], shapes[1]
+    (_, _, vts0), (_, _, vts1) = shapes[0], shapes[1]
     assert not np.array_equal(vts0, vts1)  # vertex order differs
 
 
