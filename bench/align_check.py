@@ -4,8 +4,10 @@
 
 Prints, per pair of a spread sample of the training split, the angle in degrees between the oracle
 rotation (Procrustes on the ground truth) and: the identity (the data's own orientation), the `wks`
-rigid fit, and `auto` (whichever of the two has the lower symmetric Chamfer distance); then the mean
-and the number of pairs above 15 degrees for each.
+rigid fit, `auto` (whichever of the two has the lower symmetric Chamfer distance), and `agree`, a rule
+tried against `auto` and not adopted (whichever of the two sends the source by nearest neighbour
+closer, median over vertices, to where the `wks` map sends it); then the mean and the number of pairs
+above 15 degrees for each.
 """
 
 from __future__ import annotations
@@ -17,7 +19,10 @@ import numpy as np
 
 def main() -> None:
     from eval import datasets as ds
+    from scipy.spatial import cKDTree
+
     from eval.align import align_source, rigid_rotation, rotation_angle
+    from eval.matchers import resolve_config, run_matcher
     from protocols import get_protocol
 
     ap = argparse.ArgumentParser()
@@ -33,8 +38,14 @@ def main() -> None:
         R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
         info = align_source("auto", s1, s2, truth)[1]  # records the wks candidate beside its choice
         R_wks = np.asarray(info["align_wks_rotation"])
+        x1, x2 = s1.verts_unit - s1.verts_unit.mean(0), s2.verts_unit - s2.verts_unit.mean(0)
+        on_wks = x1[run_matcher("wks", s1, s2, resolve_config("wks"))["p2p_21"]]
+        tree = cKDTree(x1)
+        gaps = [np.median(np.linalg.norm(x1[tree.query(x2 @ R)[1]] - on_wks, axis=1)) for R in (np.eye(3), R_wks)]
+        R_agree = np.eye(3) if gaps[0] <= gaps[1] else R_wks
         row = {"identity": rotation_angle(R_oracle), "wks": rotation_angle(R_wks.T @ R_oracle),
-               "auto": rotation_angle(np.asarray(info["align_rotation"]).T @ R_oracle)}
+               "auto": rotation_angle(np.asarray(info["align_rotation"]).T @ R_oracle),
+               "agree": rotation_angle(R_agree.T @ R_oracle)}
         rows.append(row)
         print(f"{p.shape1} {p.shape2}  " + "  ".join(f"{k} {v:6.1f}" for k, v in row.items())
               + f"  (auto chose {info['align_choice']})", flush=True)
