@@ -15,7 +15,8 @@ from .tables import pairs_finished_by, run_dataset_label, run_label
 def stored_curves(out: Path, pairs_of: str | None = None) -> dict[str, list[tuple[str, np.ndarray, int]]]:
     """dataset label -> [(run label, all per-point errors, pairs)] for every run with ok pairs.
 
-    `pairs_of` (a run label) keeps only the pairs that run has finished, as `report --pairs-of` does.
+    `pairs_of` (a run label) keeps only the pairs that run has finished, as `report --pairs-of` does,
+    and leaves out runs that lack some of them: every curve is then over the same pairs.
     """
     stored = [(rdir, spec, store.load_rows(rdir)) for rdir, spec in store.iter_runs(out)]
     ref = pairs_finished_by(stored, pairs_of) if pairs_of else None
@@ -25,7 +26,7 @@ def stored_curves(out: Path, pairs_of: str | None = None) -> dict[str, list[tupl
         if ref is not None:
             rows = [r for r in rows if r["pair_id"] in ref.get(col, ())]
         ok = [r for r in rows if r.get("status") == "ok"]
-        if not ok:
+        if not ok or (ref is not None and len(ok) < len(ref[col])):
             continue
         errs = np.concatenate([store.load_arrays(rdir, r["pair_id"])["errors"] for r in ok])
         by_ds.setdefault(col, []).append((run_label(spec), errs, len(ok)))

@@ -94,7 +94,7 @@ def test_pairs_of_compares_runs_on_the_same_pairs(tmp_path):
 
 
 def test_plot_pairs_of_draws_every_curve_over_the_same_pairs(tmp_path):
-    """`plot --pairs-of`: each curve holds the per-point errors of only the pairs the named run finished."""
+    """`plot --pairs-of`: each curve holds the errors of exactly the pairs the named run finished."""
     import numpy as np
 
     from eval import store
@@ -102,10 +102,14 @@ def test_plot_pairs_of_draws_every_curve_over_the_same_pairs(tmp_path):
 
     full = plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path)
     execute(full, progress=False)
-    one = sorted(r["pair_id"] for r in store.load_rows(full.rdir))[2]
-    execute(plan_run("synthetic", "wks", pair=one.replace("__", ","), out=tmp_path), progress=False)
+    ids = sorted(r["pair_id"] for r in store.load_rows(full.rdir))
+    for pid in ids[1:]:
+        execute(plan_run("synthetic", "wks", pair=pid.replace("__", ","), out=tmp_path), progress=False)
+    execute(plan_run("synthetic", "hks", pair=ids[2].replace("__", ","), out=tmp_path), progress=False)
     curves = {label: (errs, n) for label, errs, n in stored_curves(tmp_path, pairs_of="wks")["synthetic"]}
-    assert curves["nn-xyz"][1] == 1 and curves["wks"][1] == 1
-    assert np.array_equal(curves["nn-xyz"][0], store.load_arrays(full.rdir, one)["errors"])
-    assert {n for _, _, n in stored_curves(tmp_path)["synthetic"]} == {3, 1}
+    assert set(curves) == {"nn-xyz", "wks"}  # hks has one of wks's two pairs: left out
+    assert curves["nn-xyz"][1] == 2 and curves["wks"][1] == 2
+    on_ref = np.concatenate([store.load_arrays(full.rdir, pid)["errors"] for pid in ids[1:]])
+    assert np.array_equal(np.sort(curves["nn-xyz"][0]), np.sort(on_ref))
+    assert sorted(n for _, _, n in stored_curves(tmp_path)["synthetic"]) == [1, 2, 3]
     assert stored_curves(tmp_path, pairs_of="snk") == {}
