@@ -18,9 +18,9 @@ import numpy as np
 
 
 def main() -> None:
-    from eval import datasets as ds
     from scipy.spatial import cKDTree
 
+    from eval import datasets as ds
     from eval.align import align_source, rigid_rotation, rotation_angle
     from eval.matchers import resolve_config, run_matcher
     from protocols import get_protocol
@@ -38,7 +38,7 @@ def main() -> None:
         R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
         info = align_source("auto", s1, s2, truth)[1]  # records the wks candidate beside its choice
         R_wks = np.asarray(info["align_wks_rotation"])
-        x1, x2 = s1.verts_unit - s1.verts_unit.mean(0), s2.verts_unit - s2.verts_unit.mean(0)
+        x1, x2 = s1.verts_unit, s2.verts_unit  # already centred
         on_wks = x1[run_matcher("wks", s1, s2, resolve_config("wks"))["p2p_21"]]
         tree = cKDTree(x1)
         gaps = [np.median(np.linalg.norm(x1[tree.query(x2 @ R)[1]] - on_wks, axis=1)) for R in (np.eye(3), R_wks)]
