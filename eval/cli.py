@@ -30,7 +30,18 @@ def parse_sets(values: tuple[str, ...]) -> dict:
     return sets
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    def invoke(self, ctx):
+        """A plugin that fails to load is a one-line error for every command, not a traceback."""
+        from .matchers import PluginError
+
+        try:
+            return super().invoke(ctx)
+        except PluginError as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 def main():
     """Evaluation and leaderboard harness for non-rigid shape matching (SNK and axiomatic baselines)."""
 

@@ -10,13 +10,18 @@ such as loss curves or timings).
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
+import os
+import sys
 from pathlib import Path
 from typing import Callable
 
 MATCHERS: dict[str, dict] = {}
 # Modules that register matchers when imported; SNK registers itself from snk.matcher.
 PROVIDERS = ("baselines.matchers", "baselines.peers", "snk.matcher")
+# Your own methods: module names or .py files, comma-separated, imported after the built-in providers.
+PLUGINS_ENV = "SNK_BENCH_MATCHERS"
 
 
 # A per-pair scratch folder the runner sets while a matcher runs (None outside a run). Matchers keep
@@ -39,6 +44,9 @@ def set_scratch(path: Path | None) -> None:
 def register(name: str, defaults: dict, description: str = "", kind: str = "ours") -> Callable:
     """`kind`: "ours" for this project's implementations, "peer" for wrapped outside implementations."""
     def deco(fn: Callable) -> Callable:
+        known = MATCHERS.get(name)
+        if known is not None and (known["fn"].__module__, known["fn"].__qualname__) != (fn.__module__, fn.__qualname__):
+            raise ValueError(f"method name {name!r} is taken (by {known['fn'].__module__}.{known['fn'].__qualname__})")
         MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description, "kind": kind}
         return fn
     return deco
@@ -51,6 +59,37 @@ def _load_providers() -> None:
         except ModuleNotFoundError as exc:
             if exc.name != mod:  # a provider exists but lacks a dependency: say so
                 raise
+    for entry in filter(None, (e.strip() for e in os.environ.get(PLUGINS_ENV, "").split(","))):
+        _load_plugin(entry)
+
+
+class PluginError(RuntimeError):
+    """A module named in SNK_BENCH_MATCHERS could not be loaded."""
+
+
+def _load_plugin(entry: str) -> None:
+    """Import one user module (a name on sys.path, or a .py file) so that its `register` calls run."""
+    try:
+        if entry.endswith(".py"):
+            path = Path(entry).resolve()
+            name = f"snk_bench_plugin_{path.stem}_{abs(hash(str(path))) % 10**8}"
+            if name in sys.modules:
+                return
+            if not path.is_file():
+                raise FileNotFoundError(f"no such file: {path}")
+            spec = importlib.util.spec_from_file_location(name, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            try:
+                spec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[name]
+                raise
+        else:
+            importlib.import_module(entry)
+    except Exception as exc:
+        raise PluginError(f"{PLUGINS_ENV}: could not load matcher plugin {entry!r}: "
+                           f"{type(exc).__name__}: {exc}") from exc
 
 
 def available() -> dict[str, dict]:
