@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import shutil
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -94,8 +96,26 @@ class PeakRSS:
         self.peak = max(self.peak, rss_mb())
 
 
+@functools.cache
+def code_revision() -> str | None:
+    """The git commit of this checkout (with "+dirty" for uncommitted changes to tracked files), or None
+    outside a git checkout: the package version alone does not say which code produced a row."""
+    here = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel", "HEAD"],
+                              capture_output=True, text=True, timeout=10)
+        lines = head.stdout.split()
+        if head.returncode != 0 or len(lines) != 2 or Path(lines[0]).resolve() != here:
+            return None  # not a checkout of this project (an installed copy, or inside someone else's repo)
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return lines[1] + ("+dirty" if dirty else "")
+
+
 def versions() -> dict:
-    out = {"python": platform.python_version()}
+    out = {"python": platform.python_version(), "snk-bench-commit": code_revision()}
     for pkg in ("snk-bench", "numpy", "scipy", "torch", "potpourri3d", "trimesh"):
         try:
             out[pkg] = metadata.version(pkg)

@@ -119,3 +119,24 @@ def test_retry_failed_recomputes_failed_pairs(tiny_dataset, tmp_path):
     assert again["pairs_failed"] == 2  # failed pairs count as finished...
     retried = execute(plan_run("tiny", "nn-xyz", out=tmp_path), progress=False, retry_failed=True)
     assert retried["pairs_ok"] == 3 and retried["pairs_failed"] == 0  # ...until asked to retry them
+
+
+def test_rows_name_the_code_that_produced_them(tmp_path):
+    """The stored commit is this checkout's HEAD (marked +dirty with uncommitted changes), None outside git."""
+    import subprocess
+    from pathlib import Path
+
+    import eval.runner as runner
+
+    repo = Path(runner.__file__).resolve().parent.parent
+    head = subprocess.run(["git", "-C", str(repo), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True)
+    plan = plan_run("synthetic", "nn-xyz", pairs=1, out=tmp_path)
+    execute(plan, progress=False)
+    stored = store.load_rows(plan.rdir)[0]["versions"]["snk-bench-commit"]
+    if head.returncode == 0 and Path(head.stdout.split()[0]).resolve() == repo:
+        assert stored is not None and stored.split("+")[0] == head.stdout.split()[1]
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True).stdout.strip()
+        assert stored.endswith("+dirty") == bool(dirty)
+    else:
+        assert stored is None
