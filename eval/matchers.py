@@ -59,7 +59,17 @@ def _load_providers() -> None:
         except ModuleNotFoundError as exc:
             if exc.name != mod:  # a provider exists but lacks a dependency: say so
                 raise
-    for entry in filter(None, (e.strip() for e in os.environ.get(PLUGINS_ENV, "").split(","))):
+    load_plugins(plugin_entries())
+
+
+def plugin_entries() -> list[str]:
+    """The SNK_BENCH_MATCHERS entries, .py files made absolute (a run hands them to its workers)."""
+    entries = filter(None, (e.strip() for e in os.environ.get(PLUGINS_ENV, "").split(",")))
+    return [str(Path(e).resolve()) if e.endswith(".py") else e for e in entries]
+
+
+def load_plugins(entries: list[str]) -> None:
+    for entry in entries:
         _load_plugin(entry)
 
 

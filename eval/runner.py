@@ -24,7 +24,7 @@ from protocols import get_protocol
 from . import datasets as ds
 from . import store
 from .align import ALIGN_RULES, WKS_MODES, align_source
-from .matchers import resolve_config, run_matcher, set_scratch
+from .matchers import load_plugins, plugin_entries, resolve_config, run_matcher, set_scratch
 from .metrics import pair_errors, pair_summary, run_summary
 
 PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
@@ -140,6 +140,7 @@ class RunPlan:
     notes: list = field(default_factory=list)
     timeout_s: float | None = None
     max_mem_mb: float | None = None
+    plugins: list = field(default_factory=plugin_entries)  # loaded in every worker, which may predate the variable
 
 
 def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | None = None,
@@ -200,6 +201,7 @@ def evaluate_pair(plan: RunPlan, pair, quiet: bool = False) -> dict:
     """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped."""
     if quiet:
         os.environ["SNK_BENCH_QUIET"] = "1"  # no per-iteration bars from workers
+    load_plugins(plan.plugins)
     done = (store.read_row(store.row_path(plan.rdir, pair.id)) or {}).get("status") == "ok"
     if done or not store.claim(plan.rdir, pair.id):  # finished meanwhile, or another live run holds it
         return {"pair_id": pair.id, "status": "elsewhere", "error": None, "mean_error_x100": None}

@@ -24,10 +24,9 @@ PLUGIN = textwrap.dedent('''
 
 
 @pytest.fixture
-def plugin(tmp_path, monkeypatch):
+def plugin(tmp_path):
     path = tmp_path / "my_method.py"
     path.write_text(PLUGIN)
-    monkeypatch.setenv(matchers.PLUGINS_ENV, str(path))
     yield path
     matchers.MATCHERS.pop("my-nn", None)
 
@@ -38,11 +37,14 @@ def _summary(args):
     return json.loads(result.output.strip().splitlines()[-1])
 
 
-def test_plugin_method_runs_in_worker_processes_and_matches_the_builtin(plugin, tmp_path):
-    """Two joblib workers load the plugin from the environment; it computes what nn-xyz computes."""
+def test_plugin_method_runs_in_worker_processes_and_matches_the_builtin(plugin, tmp_path, monkeypatch):
+    """Two joblib workers, started before the variable was set (joblib reuses them), load the plugin
+    the run names; it computes what nn-xyz computes."""
     out = str(tmp_path / "res")
+    monkeypatch.delenv(matchers.PLUGINS_ENV, raising=False)
+    ref = _summary(["run", "-m", "nn-xyz", "--pairs", "4", "--jobs", "2", "--out", out])
+    monkeypatch.setenv(matchers.PLUGINS_ENV, str(plugin))
     mine = _summary(["run", "-m", "my-nn", "--pairs", "4", "--jobs", "2", "--out", out])
-    ref = _summary(["run", "-m", "nn-xyz", "--pairs", "4", "--out", out])
     assert mine["pairs_ok"] == 4 and mine["mean_error_x100"] == pytest.approx(ref["mean_error_x100"], abs=1e-6)
     shifted = _summary(["run", "-m", "my-nn", "--pairs", "4", "--set", "shift=0.3", "--out", out])
     assert shifted["mean_error_x100"] > ref["mean_error_x100"] + 1.0  # its options reach it
