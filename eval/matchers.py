@@ -14,6 +14,7 @@ import importlib.util
 import json
 import os
 import sys
+import zlib
 from pathlib import Path
 from typing import Callable
 
@@ -82,7 +83,7 @@ def _load_plugin(entry: str) -> None:
     try:
         if entry.endswith(".py"):
             path = Path(entry).resolve()
-            name = f"snk_bench_plugin_{path.stem}_{abs(hash(str(path))) % 10**8}"
+            name = f"snk_bench_plugin_{path.stem}_{zlib.crc32(str(path).encode()):08x}"  # one module per file
             if name in sys.modules:
                 return
             if not path.is_file():
