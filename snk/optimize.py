@@ -158,14 +158,35 @@ def adam(params: list, lr: float, device: torch.device) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr)
 
 
+@contextmanager
+def torch_threads(n: int):
+    """Run the block on n intra-op threads. On one thread the fit is bit-for-bit reproducible: with
+    several, torch's parallel reductions add in an order that depends on the thread count, and the fit
+    amplifies the rounding difference into another solution."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(n)))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None, timers: Timers | None = None,
-             checkpoint: str | os.PathLike | None = None, checkpoint_every: int = 25) -> dict:
+             checkpoint: str | os.PathLike | None = None, checkpoint_every: int = 25,
+             snapshots: tuple[int, ...] = ()) -> dict:
     """Optimise the networks on one pair; returns the lowest-loss outputs and the loss curves.
 
     With `checkpoint`, the whole state (networks, optimiser, random generators, curves, best outputs)
     is saved there every `checkpoint_every` iterations, and a run that finds a checkpoint of the same
     configuration continues from it: an interrupted hour-long pair loses at most those iterations.
+    `snapshots`: iteration counts at which the lowest-loss outputs so far are also returned (for
+    benchmarks of how many iterations a result needs).
     """
+    with torch_threads(cfg.get("threads", 1)):
+        return _fit_pair(shape1, shape2, cfg, progress, timers, checkpoint, checkpoint_every, snapshots)
+
+
+def _fit_pair(shape1, shape2, cfg, progress, timers, checkpoint, checkpoint_every, snapshots) -> dict:
     from tqdm.auto import tqdm
 
     device = torch.device(cfg["device"])
@@ -198,6 +219,7 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
                initial=state["next"], total=cfg["iterations"])
     it = state["next"] - 1
     stopped = state["since_best"] >= cfg["patience"]
+    taken = {}
     for it in bar:
         if stopped:
             break
@@ -222,6 +244,8 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
         if it % 10 == 0:
             bar.set_postfix(loss=f"{value:.4g}", best=state["best"]["iteration"])
         stopped = state["since_best"] >= cfg["patience"]
+        if it + 1 in snapshots:
+            taken[it + 1] = {k: state["best"][k] for k in ("X3", "C12", "iteration", "loss")}
         if checkpoint and ((it + 1) % checkpoint_every == 0 or stopped or it + 1 == cfg["iterations"]):
             state["next"] = it + 1
             state["loop_s_total"] = state["loop_s"] + time.perf_counter() - t_loop
@@ -241,4 +265,4 @@ def fit_pair(shape1: dict, shape2: dict, cfg: dict, progress: bool | None = None
             "loss_curve": {k: v for k, v in curves.items() if any(x is not None for x in v)}}
     if device.type == "cuda":
         info["cuda_peak_mb"] = torch.cuda.max_memory_allocated(device) / 2**20
-    return {"X3": best["X3"], "C12": best["C12"], "info": info}
+    return {"X3": best["X3"], "C12": best["C12"], "info": info, "snapshots": taken}
