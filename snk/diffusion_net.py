@@ -19,6 +19,23 @@ def diffuse(x: torch.Tensor, ops: Ops, t: torch.Tensor) -> torch.Tensor:
     return ops.evecs @ (torch.exp(-ops.evals[:, None] * t.clamp(min=1e-8)[None, :]) * spec)
 
 
+class BitDropout(nn.Module):
+    """Dropout with p = 0.5 whose mask comes from the bits of random 32-bit integers: one draw per 32
+    entries. `nn.Dropout` draws one Bernoulli variate per entry, which took 16 % of an SNK iteration on
+    500-vertex copies (docs/experiments.md); the masks have the same distribution."""
+
+    SHIFTS = torch.arange(32, dtype=torch.int64)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training:
+            return x
+        n = x.numel()
+        words = torch.randint(0, 2**32, ((n + 31) // 32,), dtype=torch.int64, device=x.device)
+        bits = (words[:, None] >> self.SHIFTS.to(x.device)) & 1
+        mask = bits.reshape(-1)[:n].reshape(x.shape).to(x.dtype)
+        return x * (2.0 * mask)
+
+
 class GradientFeatures(nn.Module):
     """tanh(<grad x, A grad x>) per channel with A a learned complex-linear map (rotation-aware)."""
 
@@ -42,7 +59,7 @@ class Block(nn.Module):
         sizes = [3 * width, width, width, width]
         for i in range(3):
             if dropout and i > 0:
-                layers.append(nn.Dropout(0.5))
+                layers.append(BitDropout())
             layers.append(nn.Linear(sizes[i], sizes[i + 1]))
             if i < 2:
                 layers.append(nn.ReLU())
