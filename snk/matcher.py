@@ -30,7 +30,7 @@ SNK_DEFAULTS = {
     "w_mse": 1.0, "w_fmap": 1.0, "w_cycle": 1.0, "w_primo": 1.0, "w_arap": 0.0, "primo_h": 0.02,
     "dropout": True, "features": "xyz", "encoder": "diffusionnet", "decoder": "prism", "recon_loss": "mse",
     "output_start": "nn", "zoomout_final": 128,
-    "device": "cpu", "dtype": "float32", "align": "protocol",
+    "device": "cpu", "dtype": "float32", "threads": 1, "align": "protocol", "align_prior": "protocol",
 }
 
 # The paper's ablations (supplementary table 2), each one flag away from the default `snk`.
@@ -96,34 +96,49 @@ def lift_deformation(X2c: np.ndarray, X3c: np.ndarray, X2: np.ndarray, k: int) -
     return X2 + np.einsum("nk,nkd->nd", w, (X3c - X2c)[idx])
 
 
-def match_snk(shape1, shape2, cfg: dict) -> dict:
-    t0 = time.perf_counter()
-    c1, c2 = coarse_copy(shape1, cfg.get("coarse_verts", 0)), coarse_copy(shape2, cfg.get("coarse_verts", 0))
-    a1, a2 = pair_arrays(c1, cfg), pair_arrays(c2, cfg)
-    geometry_s = time.perf_counter() - t0
-    fit = fit_pair(a1, a2, cfg, checkpoint=scratch_file("snk-checkpoint.pt"))
-    t1 = time.perf_counter()
-    _, evecs1, _ = shape1.spectral(max(cfg["zoomout_final"], cfg["k"]))
-    _, evecs2, mass2 = shape2.spectral(max(cfg["zoomout_final"], cfg["k"]))
+def output_map(shape1, shape2, c1, c2, X3c: np.ndarray, C12c: np.ndarray, cfg: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The point map p2p_21 from a fit on the copies c1, c2 (the shapes themselves when not decimated):
+    the decoded source carried to full resolution, nearest neighbour (or the fmap), then ZoomOut.
+    Returns (p2p_21, X3 at full resolution in the copies' frame)."""
     X1 = shape1.verts_unit if c1 is shape1 else in_frame_of(c1, shape1.verts_unit)
     X2 = shape2.verts_unit if c2 is shape2 else in_frame_of(c2, shape2.verts_unit)
-    X3 = fit["X3"] if c2 is shape2 else lift_deformation(c2.verts_unit, fit["X3"], X2, cfg["lift_k"])
+    X3 = X3c if c2 is shape2 else lift_deformation(c2.verts_unit, X3c, X2, cfg["lift_k"])
     if cfg["output_start"] == "fmap":
         _, ev1c, _ = c1.spectral(cfg["k"])
         _, ev2c, _ = c2.spectral(cfg["k"])
-        p2p_21c = fm_to_p2p(fit["C12"].astype(np.float64), ev1c, ev2c)  # on the copies the fit used
+        p2p_21c = fm_to_p2p(C12c.astype(np.float64), ev1c, ev2c)  # on the copies the fit used
         near2 = np.arange(shape2.n) if c2 is shape2 else cKDTree(c2.verts_unit).query(X2)[1]
         p2p_21 = cKDTree(X1).query(c1.verts_unit[p2p_21c[near2]])[1].astype(np.int64)
     elif cfg["output_start"] == "nn":
         p2p_21 = cKDTree(X1).query(X3)[1].astype(np.int64)
     else:
         raise ValueError(f"unknown output_start {cfg['output_start']!r} (nn or fmap)")
-    info = dict(fit["info"])
     if cfg["zoomout_final"] > cfg["k"]:
         k = cfg["k"]
+        _, evecs1, _ = shape1.spectral(max(cfg["zoomout_final"], k))
+        _, evecs2, mass2 = shape2.spectral(max(cfg["zoomout_final"], k))
         C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
         _, p2p_21 = zoomout(C12, evecs1, evecs2, mass2, k_final=cfg["zoomout_final"])
-    info.update({"preprocess_s": geometry_s + info["setup_s"], "output_s": time.perf_counter() - t1,
+    return p2p_21, X3
+
+
+def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = ()) -> dict:
+    """The SNK fit on the (decimated) copies: {"c1", "c2", "fit", "geometry_s"}."""
+    t0 = time.perf_counter()
+    c1, c2 = coarse_copy(shape1, cfg.get("coarse_verts", 0)), coarse_copy(shape2, cfg.get("coarse_verts", 0))
+    a1, a2 = pair_arrays(c1, cfg), pair_arrays(c2, cfg)
+    geometry_s = time.perf_counter() - t0
+    fit = fit_pair(a1, a2, cfg, checkpoint=scratch_file("snk-checkpoint.pt"), snapshots=snapshots)
+    return {"c1": c1, "c2": c2, "fit": fit, "geometry_s": geometry_s}
+
+
+def match_snk(shape1, shape2, cfg: dict) -> dict:
+    res = fit_copies(shape1, shape2, cfg)
+    c1, c2, fit = res["c1"], res["c2"], res["fit"]
+    t1 = time.perf_counter()
+    p2p_21, X3 = output_map(shape1, shape2, c1, c2, fit["X3"], fit["C12"], cfg)
+    info = dict(fit["info"])
+    info.update({"preprocess_s": res["geometry_s"] + info["setup_s"], "output_s": time.perf_counter() - t1,
                  "fit_vertices": [c1.n, c2.n]})
     if c1 is not shape1:  # stored in shape 1's unit-area frame, where `show` draws it
         X3 = X3 * np.sqrt(c1.area) + c1.verts.mean(axis=0)
