@@ -9,23 +9,33 @@ from eval.matchers import register, run_matcher, resolve_config
 
 from .descriptors import hks, normalise, wks
 from .fmaps import fit_descriptor_fmap, fm_to_p2p, orientation_operators, p2p_to_fm, zoomout
+from .symmetry import direct_map
 
 # Weights as in pyfmaps' README quick start (orientation term on: descriptors alone cannot tell left
 # from right); on 12 FAUST_r training pairs they gave 11.5 after ZoomOut against 20.2 with no
-# orientation term and 12.0 with w_lap = w_orient = 0.1 (see README, "Choosing the baseline weights").
+# orientation term and 12.0 with w_lap = w_orient = 0.1 (docs/experiments.md). `mirror_check`
+# replaces a reversed map by the direct one (baselines.symmetry); `w_orient_symmetry` weighs the
+# orientation-reversing term of the target's self-map there.
 DESCRIPTOR_DEFAULTS = {"k": 30, "k_descr": 100, "n_descr": 100, "descr_step": 2,
-                       "w_descr": 1.0, "w_lap": 0.1, "w_dcomm": 1.0, "w_orient": 1.0}
+                       "w_descr": 1.0, "w_lap": 0.1, "w_dcomm": 1.0, "w_orient": 1.0,
+                       "mirror_check": True, "w_orient_symmetry": 5.0}
+
+
+def descriptors_of(shape, cfg: dict, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(evals, evecs, mass, normalised descriptors) of a shape, as the descriptor fmaps use them."""
+    fn = wks if kind == "wks" else hks
+    kd = cfg["k_descr"]
+    evals, evecs, mass = shape.spectral(max(cfg["k"], kd))
+    d = normalise(fn(evals[:kd], evecs[:, :kd], cfg["n_descr"])[:, ::cfg["descr_step"]], mass)
+    return evals, evecs, mass, d
 
 
 def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
-    """Functional map from descriptor preservation and commutativity, point map by nearest neighbour."""
-    fn = wks if kind == "wks" else hks
-    k, kd = cfg["k"], cfg["k_descr"]
-    evals1, evecs1, mass1 = shape1.spectral(max(k, kd))
-    evals2, evecs2, mass2 = shape2.spectral(max(k, kd))
-    step = cfg["descr_step"]
-    d1 = normalise(fn(evals1[:kd], evecs1[:, :kd], cfg["n_descr"])[:, ::step], mass1)
-    d2 = normalise(fn(evals2[:kd], evecs2[:, :kd], cfg["n_descr"])[:, ::step], mass2)
+    """Functional map from descriptor preservation and commutativity, point map by nearest neighbour;
+    with `mirror_check`, a reversed map is replaced by the direct one."""
+    k = cfg["k"]
+    evals1, evecs1, mass1, d1 = descriptors_of(shape1, cfg, kind)
+    evals2, evecs2, mass2, d2 = descriptors_of(shape2, cfg, kind)
     orient_ops = None
     if cfg["w_orient"]:
         orient_ops = tuple(orientation_operators(d, ev[:, :k], s.verts_unit, s.faces)
@@ -33,7 +43,13 @@ def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     C12 = fit_descriptor_fmap(d1, d2, evals1[:k], evecs1[:, :k], mass1, evals2[:k], evecs2[:, :k], mass2,
                               w_descr=cfg["w_descr"], w_lap=cfg["w_lap"], w_dcomm=cfg["w_dcomm"],
                               w_orient=cfg["w_orient"], orient_ops=orient_ops)
-    return {"p2p_21": fm_to_p2p(C12, evecs1, evecs2), "C12": C12}
+    p2p_21 = fm_to_p2p(C12, evecs1, evecs2)
+    if not cfg["mirror_check"]:
+        return {"p2p_21": p2p_21, "C12": C12}
+    p2p_21, refined, info = direct_map(p2p_21, shape1, shape2, lambda s: descriptors_of(s, cfg, kind), cfg)
+    if info["mirror_corrected"]:
+        C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
+    return {"p2p_21": p2p_21, "C12": C12, "info": info, "arrays": {"p2p_21_refined": refined}}
 
 
 @register("wks", DESCRIPTOR_DEFAULTS, "WKS descriptor functional map (k=30), point map by nearest neighbour")
@@ -55,7 +71,7 @@ def match_zoomout(shape1, shape2, cfg):
     k0 = cfg["k_init"]
     C12_init = p2p_to_fm(start["p2p_21"], evecs1[:, :k0], evecs2[:, :k0], mass2)
     C12, p2p_21 = zoomout(C12_init, evecs1, evecs2, mass2, k_final=cfg["k_final"], step=cfg["step"])
-    return {"p2p_21": p2p_21, "C12": C12}
+    return {"p2p_21": p2p_21, "C12": C12, "info": {f"start_{k}": v for k, v in start.get("info", {}).items()}}
 
 
 @register("nn-xyz", {"align": "none"}, "nearest neighbour in space on the centred unit-area shapes (a sanity floor)")
