@@ -1,9 +1,18 @@
 """Rigid alignment of the source to the target before an extrinsic matcher runs (none, oracle, wks, auto).
 
 `oracle` fits on the ground truth and is an upper bound, never a zero-shot number. `wks` and `auto` use
-no ground truth: `wks` is a trimmed rigid fit on the map of an intrinsic matcher (wks), which a
-symmetry flip of that map can turn by 150 degrees or more; `auto` keeps whichever of the data's own
-orientation and the `wks` rotation overlaps the target better (symmetric Chamfer distance).
+no ground truth. `wks` is a trimmed rigid fit on the raw `wks` map (a mirrored map gives a fit turned by
+about 180 degrees about the body's long axis). `auto` weighs pose hypotheses through the
+mirror-checked `wks` map after a short ZoomOut (`baselines.symmetry`): the data's own pose, the plain
+and the trimmed rigid fit on that map, the trimmed fit on the raw map, and the plain fit turned by 180
+degrees about each principal axis of the target, each scored by the root-mean-square distance between
+the rotated source and where the map sends it. Regime ii (`align_prior=none`, shapes in any pose):
+the lowest score wins, and the pair is turned into the target's canonical frame, so that what the
+matcher sees does not depend on how the data are rotated. Regime i (`upright`, data stored upright
+and facing one way): the stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN
+times the stored pose's score (a map that is itself turned, or wrong, fits little better than the
+stored pose; a shape stored turned fits much better). Every hypothesis, its score and the choice are
+recorded in the row.
 """
 
 from __future__ import annotations
@@ -14,9 +23,12 @@ import numpy as np
 
 ALIGN_MODES = ("none", "oracle", "wks", "auto")
 WKS_MODES = ("wks", "auto")  # the modes that run the `wks` matcher (a helper of the run)
-# Stored in a run's key, so that rows of an earlier rule under the same mode name are never mixed in
-# (before this rule, `auto` meant today's `wks`).
-ALIGN_RULES = {"auto": "none or wks, the lower symmetric Chamfer distance"}
+ALIGN_PRIORS = ("protocol", "upright", "none")
+UPRIGHT_MARGIN = 0.9  # chosen on FAUST_r and SCAPE_r training pairs (bench/align_check.py, docs/experiments.md)
+# Stored in a run's key, so that rows of an earlier rule under the same mode name are never mixed in.
+ALIGN_RULES = {"auto": "pose hypotheses (none, fit, trimmed fit, raw-wks fit, three 180-degree turns of the fit) scored "
+                       "by rms residual through the mirror-checked wks map after ZoomOut 30->60; no prior: lowest, in "
+                       f"the target's canonical frame; upright: the stored pose unless a score < {UPRIGHT_MARGIN:g} x its own"}
 
 
 def rigid_rotation(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -45,12 +57,53 @@ def rotation_angle(R: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
 
 
-def chamfer(src: np.ndarray, dst: np.ndarray) -> float:
-    """Symmetric mean nearest-point distance between two centred point sets."""
-    from scipy.spatial import cKDTree
+def half_turns(points: np.ndarray) -> dict[str, np.ndarray]:
+    """Rotations by 180 degrees about each principal axis of a point set (2 a a^T - I)."""
+    centred = points - points.mean(0)
+    _, _, Vt = np.linalg.svd(centred, full_matrices=False)
+    return {f"turn{i}": 2.0 * np.outer(a, a) - np.eye(3) for i, a in enumerate(Vt)}
 
-    a, b = src - src.mean(0), dst - dst.mean(0)
-    return float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
+
+def rms_residual(x2: np.ndarray, x1_mapped: np.ndarray, R: np.ndarray) -> float:
+    """Root-mean-square distance between the centred source rotated by R and the centred points it maps to."""
+    d = (x2 - x2.mean(0)) @ R - (x1_mapped - x1_mapped.mean(0))
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def pose_hypotheses(x1: np.ndarray, x2: np.ndarray, p2p_direct: np.ndarray, p2p_raw: np.ndarray) -> dict:
+    """Candidate rotations of the source (row vectors, x2 @ R): its own pose, the rigid fit on the direct
+    map (plain and trimmed), the trimmed fit on the raw wks map, and the fit turned by 180 degrees about
+    each principal axis of the target."""
+    on_map = x1[p2p_direct]
+    fit = rigid_rotation(x2, on_map)
+    cands = {"none": np.eye(3), "fit": fit, "fit-trimmed": trimmed_rotation(x2, on_map),
+             "fit-raw": trimmed_rotation(x2, x1[p2p_raw])}
+    for name, Q in half_turns(x1).items():
+        cands[f"fit-{name}"] = fit @ Q
+    return cands
+
+
+def choose_pose(scores: dict, upright: bool) -> str:
+    """The lowest-scoring hypothesis; under the upright prior the stored pose is kept unless the best
+    hypothesis scores below UPRIGHT_MARGIN times the stored pose's score."""
+    best = min(scores, key=scores.get)
+    if upright and best != "none" and scores[best] >= UPRIGHT_MARGIN * scores["none"]:
+        return "none"
+    return best
+
+
+def canonical_frame(points: np.ndarray) -> np.ndarray:
+    """Rotation Q (det +1) taking centred points to their principal axes, largest variance first, each
+    axis signed so that the third moment along it is positive (the two most skewed axes decide; the
+    third follows from the determinant). Rotating the points first gives the same canonical points."""
+    c = points - points.mean(0)
+    _, vecs = np.linalg.eigh(c.T @ c)
+    Q = vecs[:, ::-1].copy()
+    skew = ((c @ Q) ** 3).mean(0)
+    Q *= np.where(skew < 0, -1.0, 1.0)
+    if np.linalg.det(Q) < 0:  # flip the axis whose sign is least certain
+        Q[:, int(np.argmin(np.abs(skew)))] *= -1.0
+    return Q
 
 
 def rotated(shape, R: np.ndarray):
@@ -60,25 +113,46 @@ def rotated(shape, R: np.ndarray):
     return out
 
 
-def align_source(mode: str, shape1, shape2, truth: dict) -> tuple[object, dict]:
-    """Shape 2 rotated onto shape 1 by the given mode, and what to record about it."""
+def resolve_prior(prior: str, entry: dict) -> str:
+    """`protocol` becomes `upright` for data the protocol marks as stored upright, else `none`."""
+    if prior not in ALIGN_PRIORS:
+        raise ValueError(f"unknown align_prior {prior!r}; choose from {', '.join(ALIGN_PRIORS)}")
+    if prior == "protocol":
+        return "upright" if entry.get("pre_aligned") else "none"
+    return prior
+
+
+def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none") -> tuple[object, object, dict]:
+    """(shape 1, shape 2) as the matcher should see them, and what to record (candidates, scores, choice).
+
+    Only `auto` without a prior touches shape 1: the pair is turned into the target's canonical frame,
+    so that what the matcher sees does not depend on how the data happen to be rotated.
+    """
     if mode == "none":
-        return shape2, {"align": "none"}
+        return shape1, shape2, {"align": "none"}
     if mode == "oracle":
         R = rigid_rotation(shape2.verts_unit[truth["idx2"]], shape1.verts_unit[truth["idx1"]])
-    elif mode in WKS_MODES:
-        from .matchers import resolve_config, run_matcher
-
-        p2p_21 = run_matcher("wks", shape1, shape2, resolve_config("wks"))["p2p_21"]
-        R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[p2p_21])
-        if mode == "auto":
-            kept = {"none": chamfer(shape2.verts_unit, shape1.verts_unit),
-                    "wks": chamfer(shape2.verts_unit @ R, shape1.verts_unit)}
-            choice = min(kept, key=kept.get)
-            info = {"align": mode, "align_choice": choice, "align_chamfer": kept, "align_wks_rotation": R.tolist()}
-            if choice == "none":
-                return shape2, {**info, "align_rotation": np.eye(3).tolist()}
-            return rotated(shape2, R), {**info, "align_rotation": R.tolist()}
-    else:
+        return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist()}
+    if mode not in WKS_MODES:
         raise ValueError(f"unknown alignment {mode!r}; choose from {', '.join(ALIGN_MODES)}")
-    return rotated(shape2, R), {"align": mode, "align_rotation": R.tolist()}
+    from .matchers import resolve_config, run_matcher
+
+    out = run_matcher("wks", shape1, shape2, resolve_config("wks"))
+    x1, x2 = shape1.verts_unit, shape2.verts_unit
+    if mode == "wks":
+        R = trimmed_rotation(x2, x1[out["p2p_21"]])
+        return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist()}
+    direct = out.get("arrays", {}).get("p2p_21_refined", out["p2p_21"])
+    cands = pose_hypotheses(x1, x2, direct, out["p2p_21"])
+    scores = {name: rms_residual(x2, x1[direct], R) for name, R in cands.items()}
+    choice = choose_pose(scores, prior == "upright")
+    R = cands[choice]
+    info = {"align": mode, "align_prior": prior, "align_choice": choice, "align_rotation": R.tolist(),
+            "align_candidates": {name: {"score": scores[name], "degrees_from_stored": rotation_angle(Rc),
+                                        "rotation": Rc.tolist()} for name, Rc in cands.items()},
+            "align_map": dict(out.get("info", {}))}
+    if prior == "upright":
+        return shape1, (shape2 if choice == "none" else rotated(shape2, R)), info
+    Q1 = canonical_frame(x1)
+    info["align_target_rotation"] = Q1.tolist()
+    return rotated(shape1, Q1), rotated(shape2, R @ Q1), info

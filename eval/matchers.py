@@ -128,7 +128,7 @@ def resolve_config(name: str, sets: dict | None = None) -> dict:
     defaults = get_matcher(name)["defaults"]
     cfg = dict(defaults)
     for key, value in (sets or {}).items():
-        if key not in defaults:
+        if key not in defaults and not (key == "align_prior" and "align" in defaults):  # the harness's option
             raise KeyError(f"method {name!r} has no option {key!r}; options: {', '.join(sorted(defaults))}")
         cfg[key] = value
     return cfg

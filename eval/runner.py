@@ -23,7 +23,8 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import ALIGN_RULES, WKS_MODES, align_source
+from .align import ALIGN_RULES, WKS_MODES, align_source, resolve_prior
+from .diagnostics import map_diagnostics
 from .matchers import load_plugins, plugin_entries, resolve_config, run_matcher, set_scratch
 from .metrics import pair_errors, pair_summary, run_summary
 
@@ -151,6 +152,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     cfg = resolve_config(method, sets)
     if cfg.get("align") == "protocol":  # auto wherever the data is not known to be pre-aligned
         cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
+    if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
+        cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")
@@ -236,10 +239,11 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
             pass
         with PeakRSS(plan.timeout_s, plan.max_mem_mb) as mem:
             t1 = time.perf_counter()
-            s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt) if "align" in plan.cfg else (s2, {})
+            s1_in, s2_in, align_info = (align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"))
+                                        if "align" in plan.cfg else (s1, s2, {}))
             set_scratch(scratch)
             try:
-                out = run_matcher(plan.method, s1, s2_in, plan.cfg)
+                out = run_matcher(plan.method, s1_in, s2_in, plan.cfg)
             finally:
                 set_scratch(None)
             match_wall = time.perf_counter() - t1
@@ -253,6 +257,7 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
         err = pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows)
         err_sym = pair_errors(p2p_21, gt["sym1"], gt["idx2"], src, rows) if "sym1" in gt else None
         row.update(pair_summary(err, err_sym))
+        row["diagnostics"] = map_diagnostics(p2p_21, s1, s2)
         row.update({"status": "ok", "error": None, "n1": s1.n, "n2": s2.n,
                     "timings": {"load_s": load_s, "preprocess_s": spectral_s + extra_pre,
                                 "match_s": match_wall - extra_pre, "total_s": spectral_s + match_wall,
@@ -264,6 +269,8 @@ def _evaluate_pair(plan: RunPlan, pair) -> dict:
         if out.get("C12") is not None:
             arrays["C12"] = np.asarray(out["C12"], dtype=np.float32)
         arrays.update(out.get("arrays", {}))
+        if "X3" in arrays and "align_target_rotation" in align_info:  # back to the target's own frame
+            arrays["X3"] = (arrays["X3"] @ np.asarray(align_info["align_target_rotation"]).T).astype(np.float32)
     except (Exception, PairLimitExceeded) as exc:  # one bad pair must not stop a benchmark of hundreds
         row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                     "traceback": traceback.format_exc(limit=8)})

@@ -29,7 +29,8 @@ def stored_curves(out: Path, pairs_of: str | None = None) -> dict[str, list[tupl
         if not ok or (ref is not None and len(ok) < len(ref[col])):
             continue
         errs = np.concatenate([store.load_arrays(rdir, r["pair_id"])["errors"] for r in ok])
-        by_ds.setdefault(col, []).append((run_label(spec), errs, len(ok)))
+        label = run_label(spec) + (" (ground-truth alignment)" if spec["config"].get("align") == "oracle" else "")
+        by_ds.setdefault(col, []).append((label, errs, len(ok)))
     return by_ds
 
 
@@ -49,7 +50,8 @@ def plot_curves(out: Path, dest: Path, datasets: list[str] | None = None, t_max:
             continue
         fig, ax = plt.subplots(figsize=(5.5, 4.2))
         for label, errs, n in sorted(runs, key=lambda r: np.mean(r[1])):
-            ax.plot(thresholds, 100 * curve(errs, thresholds), label=f"{label} ({100 * errs.mean():.1f}, {n} pairs)")
+            ax.plot(thresholds, 100 * curve(errs, thresholds), label=f"{label} ({100 * errs.mean():.1f}, {n} pairs)",
+                    linestyle="--" if "ground-truth alignment" in label else "-")
         ax.set_xlabel("geodesic error (fraction of sqrt(area))")
         ax.set_ylabel("% of points within error")
         ax.set_xlim(0, t_max)

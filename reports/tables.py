@@ -30,12 +30,17 @@ def run_label(spec: dict) -> str:
     return label
 
 
-def measured_kind(method: str) -> str:
-    """'measured' for our implementations, 'measured (peer)' for wrapped outside ones."""
+GT_ALIGNED = "ground-truth alignment, not zero-shot"
+
+
+def measured_kind(spec: dict) -> str:
+    """'measured' for our implementations, 'measured (peer)' for wrapped outside ones; a run whose
+    alignment used the ground truth (`align=oracle`) is marked as such, in a group of its own."""
     try:
-        return "measured (peer)" if get_matcher(method).get("kind") == "peer" else "measured"
+        kind = "measured (peer)" if get_matcher(spec["method"]).get("kind") == "peer" else "measured"
     except KeyError:
-        return "measured"
+        kind = "measured"
+    return f"{kind}, {GT_ALIGNED}" if spec["config"].get("align") == "oracle" else kind
 
 
 def dataset_label(name: str, rebuilt: bool, split: str = "test") -> str:
@@ -98,7 +103,7 @@ def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
         flips = [r.get("mean_error_flip_x100") for r in ok]
         records.append({
             "dataset": col,
-            "method": run_label(spec), "kind": measured_kind(spec["method"]), "run": rdir.name, "path": str(rdir),
+            "method": run_label(spec), "kind": measured_kind(spec), "run": rdir.name, "path": str(rdir),
             "pairs": len(ok), "pairs_total": n_total, "failed": sum(r.get("status") == "failed" for r in rows),
             "mean_error_x100": float(100 * allerr.mean()) if len(allerr) else np.nan,
             "median_error_x100": float(100 * np.median(allerr)) if len(allerr) else np.nan,
@@ -109,9 +114,16 @@ def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
             "preprocess_s": float(np.mean([r["timings"]["preprocess_s"] for r in ok])) if ok else np.nan,
             "match_s": float(np.mean([r["timings"]["match_s"] for r in ok])) if ok else np.nan,
             "peak_rss_mb": float(np.max([r["peak_rss_mb"] for r in ok])) if ok else np.nan,
+            "orientation": _mean_diagnostic(ok, "orientation"), "distortion": _mean_diagnostic(ok, "distortion"),
             "geodesic": spec.get("geodesic", "heat"), "align": spec["config"].get("align", "n/a"),
         })
     return pd.DataFrame.from_records(records)
+
+
+def _mean_diagnostic(rows: list[dict], name: str) -> float:
+    """Mean of a ground-truth-free diagnostic over the rows that carry it (NaN when none does)."""
+    vals = [r["diagnostics"][name] for r in rows if r.get("diagnostics", {}).get(name) is not None]
+    return float(np.nanmean(vals)) if vals else np.nan
 
 
 def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
@@ -152,7 +164,9 @@ def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False,
 
 
 def _kind_order(kind: str) -> int:
-    return 0 if kind == "measured" else 1 if kind.startswith("measured") else 2
+    if kind.startswith("measured"):
+        return (0 if kind.split(",")[0] == "measured" else 1) + (2 if GT_ALIGNED in kind else 0)
+    return 4
 
 
 def _fmt(v, digits=2) -> str:
@@ -165,8 +179,9 @@ def _fmt(v, digits=2) -> str:
     return str(v)
 
 
-DETAIL_COLUMNS = ["dataset", "method", "pairs", "failed", "mean_error_x100", "ci95", "median_error_x100", "auc",
-                  "flip_mean_x100", "s_per_pair", "preprocess_s", "match_s", "peak_rss_mb", "geodesic"]
+DETAIL_COLUMNS = ["dataset", "method", "align", "pairs", "failed", "mean_error_x100", "ci95", "median_error_x100", "auc",
+                  "flip_mean_x100", "orientation", "distortion", "s_per_pair", "preprocess_s", "match_s", "peak_rss_mb",
+                  "geodesic"]
 
 
 def details(runs: pd.DataFrame) -> pd.DataFrame:

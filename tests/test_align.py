@@ -1,45 +1,106 @@
-"""The ground-truth-free rigid alignment: `auto` keeps the data's orientation or the WKS fit, whichever
-overlaps the target better, on FAUST_r training pairs where one of the two is far off."""
+"""The ground-truth-free alignment: pose hypotheses, the choice between them, the canonical frame of
+regime ii, and the choice on FAUST_r training pairs where the stored pose or the fit is far off."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from eval.align import align_source, chamfer, rigid_rotation, rotation_angle
+from eval.align import (align_source, canonical_frame, choose_pose, half_turns, rigid_rotation, rms_residual,
+                        rotation_angle)
 
 
-def test_chamfer_is_zero_on_itself_and_grows_with_a_turn():
+def _random_rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def _skewed_cloud(rng, n=2000):
+    pts = rng.normal(size=(n, 3)) * [3.0, 1.5, 0.5]
+    return pts + 0.4 * pts**2 * [0.2, 0.5, 1.0]  # a third moment along every axis
+
+
+def test_canonical_frame_gives_the_same_points_whatever_the_rotation():
     rng = np.random.default_rng(0)
-    pts = rng.normal(size=(500, 3)) * [3.0, 1.0, 0.3]
-    c, s = np.cos(0.5), np.sin(0.5)
-    turn = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    assert chamfer(pts, pts) == 0.0
-    assert chamfer(pts @ turn, pts) > 0.1  # measured 0.40
-    assert chamfer(pts + 5.0, pts) < 1e-9  # centred: a translation costs nothing
+    pts = _skewed_cloud(rng)
+    ref = (pts - pts.mean(0)) @ canonical_frame(pts)
+    for _ in range(5):
+        turned = pts @ _random_rotation(rng)
+        Q = canonical_frame(turned)
+        assert np.linalg.det(Q) == pytest.approx(1.0)
+        assert np.abs((turned - turned.mean(0)) @ Q - ref).max() < 1e-9
+    assert np.all(np.diff(ref.var(0)) < 0)  # axes sorted by variance
 
 
-@pytest.mark.parametrize("pair, choice", [
-    (("tr_reg_003", "tr_reg_045"), "none"),  # the WKS map is flipped here: its rotation is 151 degrees off
-    (("tr_reg_078", "tr_reg_079"), "wks"),   # shape 079 is stored turned by 113 degrees
-])
-def test_auto_alignment_avoids_the_bad_candidate(data_root, pair, choice):
+def test_half_turns_are_180_degree_rotations_that_keep_one_axis():
+    pts = _skewed_cloud(np.random.default_rng(1))
+    turns = half_turns(pts)
+    assert len(turns) == 3
+    for Q in turns.values():
+        assert rotation_angle(Q) == pytest.approx(180.0)
+        assert np.allclose(Q @ Q, np.eye(3))
+
+
+def test_the_fit_scores_best_and_a_turn_worst_through_a_correct_map():
+    rng = np.random.default_rng(2)
+    x1 = _skewed_cloud(rng, 800)
+    R = _random_rotation(rng)
+    x2 = (x1 + 0.02 * rng.normal(size=x1.shape)) @ R.T  # x2 @ R = x1 up to noise
+    fit = rigid_rotation(x2, x1)
+    assert rotation_angle(fit.T @ R) < 1.0
+    scores = {"none": rms_residual(x2, x1, np.eye(3)), "fit": rms_residual(x2, x1, fit)}
+    scores.update({n: rms_residual(x2, x1, fit @ Q) for n, Q in half_turns(x1).items()})
+    assert min(scores, key=scores.get) == "fit"
+    assert min(v for k, v in scores.items() if k.startswith("turn")) > 10 * scores["fit"]
+
+
+def test_the_upright_prior_keeps_the_stored_pose_unless_a_hypothesis_is_clearly_better():
+    assert choose_pose({"none": 1.0, "fit": 0.95, "fit-turn0": 2.0}, upright=False) == "fit"
+    assert choose_pose({"none": 1.0, "fit": 0.95, "fit-turn0": 2.0}, upright=True) == "none"
+    assert choose_pose({"none": 1.0, "fit": 0.6, "fit-turn0": 2.0}, upright=True) == "fit"
+
+
+def _faust_pair(data_root, a, b):
     from eval import datasets as ds
     from protocols import get_protocol
 
     entry = get_protocol("faust")
-    p = next(p for p in ds.all_pairs(entry, data_root, "train")[0] if (p.shape1, p.shape2) == pair)
+    p = next(p for p in ds.all_pairs(entry, data_root, "train")[0] if (p.shape1, p.shape2) == (a, b))
     s1, s2 = ds.load_shape(entry, data_root, p.shape1), ds.load_shape(entry, data_root, p.shape2)
-    truth = ds.pair_truth(entry, data_root, p)
+    return s1, s2, ds.pair_truth(entry, data_root, p)
+
+
+@pytest.mark.data
+@pytest.mark.parametrize("pair, choice", [
+    (("tr_reg_002", "tr_reg_008"), "fit"),   # pose 8 is stored turned: 84 degrees from the oracle
+    (("tr_reg_035", "tr_reg_053"), "none"),  # the map is turned: its fit is 167 degrees off
+])
+def test_auto_with_the_upright_prior_avoids_the_far_candidate(data_root, pair, choice):
+    s1, s2, truth = _faust_pair(data_root, *pair)
     R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
-    _, info_wks = align_source("wks", s1, s2, truth)
-    aligned, info = align_source("auto", s1, s2, truth)
-    assert np.allclose(info["align_wks_rotation"], info_wks["align_rotation"])  # the candidate it weighed
-    R = np.asarray(info["align_rotation"])
+    t1, t2, info = align_source("auto", s1, s2, truth, prior="upright")
+    assert t1 is s1
     assert info["align_choice"] == choice
-    assert np.allclose(aligned.verts_unit, s2.verts_unit @ R)
-    # measured: 1.0 (003/045) and 20.7 (078/079) degrees from the oracle rotation, against 150.7 and 113.2
-    # for the rejected candidate
+    R = np.asarray(info["align_rotation"])
+    assert np.allclose(t2.verts_unit, s2.verts_unit @ R)
     assert rotation_angle(R.T @ R_oracle) < 30
-    rejected = np.eye(3) if choice == "wks" else np.asarray(info["align_wks_rotation"])
-    assert rotation_angle(rejected.T @ R_oracle) > 90
+    far = max(c["degrees_from_stored"] for c in info["align_candidates"].values())
+    assert far > 150  # the half-turns were weighed and rejected
+    assert set(info["align_candidates"]) >= {"none", "fit", "fit-trimmed", "fit-raw", "fit-turn0"}
+
+
+@pytest.mark.data
+def test_auto_without_a_prior_sees_the_same_pair_whatever_the_rotation(data_root):
+    """Regime ii: turning both shapes leaves what the matcher sees unchanged (the target's canonical
+    frame, the source fitted onto it), up to rounding."""
+    from eval.align import rotated
+
+    s1, s2, truth = _faust_pair(data_root, "tr_reg_002", "tr_reg_008")
+    a1, a2, info = align_source("auto", s1, s2, truth, prior="none")
+    rng = np.random.default_rng(3)
+    b1, b2, info_rot = align_source("auto", rotated(s1, _random_rotation(rng)), rotated(s2, _random_rotation(rng)),
+                                    truth, prior="none")
+    assert info_rot["align_choice"] == info["align_choice"]
+    assert np.abs(b1.verts_unit - a1.verts_unit).max() < 1e-6
+    assert np.abs(b2.verts_unit - a2.verts_unit).max() < 1e-6

@@ -37,12 +37,20 @@ def test_rerun_skips_finished_pairs(tmp_path):
     assert other.rdir != plan.rdir  # another configuration is another run
 
 
-def test_auto_alignment_rule_is_part_of_the_run_key(tmp_path):
-    """Rows of the earlier `auto` rule (today's `wks`) must never be resumed into an `auto` run."""
+def test_auto_alignment_rule_and_prior_are_part_of_the_run_key(tmp_path, monkeypatch):
+    """Rows of an earlier `auto` rule, or of the other regime, must never be resumed into an `auto` run."""
+    from eval import align
+
     auto = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path, sets={"align": "auto"})
     wks = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path, sets={"align": "wks"})
-    assert "Chamfer" in auto.spec["align_rule"] and "align_rule" not in wks.spec
+    assert auto.spec["align_rule"] == align.ALIGN_RULES["auto"] and "align_rule" not in wks.spec
     assert auto.rdir != wks.rdir and "wks" in auto.spec["helpers"] and "wks" in wks.spec["helpers"]
+    assert auto.cfg["align_prior"] == "upright"  # the synthetic protocol marks its shapes as stored upright
+    assert align.resolve_prior("protocol", {"pre_aligned": False}) == "none"  # SMAL_r, SHREC'19: any pose
+    assert plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path,
+                    sets={"align": "auto", "align_prior": "none"}).rdir != auto.rdir
+    monkeypatch.setitem(align.ALIGN_RULES, "auto", "another rule")
+    assert plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path, sets={"align": "auto"}).rdir != auto.rdir
 
 
 def test_spread_sample_is_deterministic_and_spread():
