@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from snk.geometry import face_normals_areas
+
 
 def nn_query(ref: np.ndarray, query: np.ndarray, chunk: int = 512) -> np.ndarray:
     """Index of the nearest row of `ref` for each row of `query` (Euclidean).
@@ -72,9 +74,8 @@ def multiplication_operator(f: np.ndarray, evecs: np.ndarray, mass: np.ndarray) 
 def face_gradient_operator(verts: np.ndarray, faces: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
     """(G, normals, areas): G (3F x n) maps vertex values to per-face gradients, rows x, y, z per face."""
     v0, v1, v2 = (verts[faces[:, i]] for i in range(3))
-    cross = np.cross(v1 - v0, v2 - v0)
-    double_area = np.linalg.norm(cross, axis=1)
-    normals = cross / double_area[:, None]
+    normals, areas = face_normals_areas(verts, faces)
+    double_area = 2 * areas
     rows, cols, vals = [], [], []
     # grad of the hat function of corner i is n x (edge opposite i) / (2 A), the edge taken counter-clockwise
     for i, edge in enumerate((v2 - v1, v0 - v2, v1 - v0)):
@@ -84,7 +85,7 @@ def face_gradient_operator(verts: np.ndarray, faces: np.ndarray) -> tuple[sp.csr
             cols.append(faces[:, i])
             vals.append(g[:, axis])
     G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * len(faces), len(verts)))
-    return G, normals, double_area / 2
+    return G, normals, areas
 
 
 def orientation_operators(descr: np.ndarray, evecs: np.ndarray, verts: np.ndarray, faces: np.ndarray) -> list[np.ndarray]:

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from snk.geometry import face_areas, face_edges
+
 
 class DataError(ValueError):
     """Bad or missing input data; the message names the file and what is wrong with it."""
@@ -34,10 +36,7 @@ def check_mesh(verts: np.ndarray, faces: np.ndarray, source: str, one_component:
         raise DataError(f"{source}: the mesh has {n_comp} connected components (the largest holds {share:.1%} of the "
                         "vertices); geodesic errors need one connected surface, so keep the largest component "
                         "and remap its ground truth")
-    e1 = verts[faces[:, 1]] - verts[faces[:, 0]]
-    e2 = verts[faces[:, 2]] - verts[faces[:, 0]]
-    area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
-    if not area.sum() > 0:
+    if not face_areas(verts, faces).sum() > 0:
         raise DataError(f"{source}: the mesh has zero total area")
 
 
@@ -46,7 +45,7 @@ def component_labels(n: int, faces: np.ndarray) -> np.ndarray:
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    e = face_edges(faces)
     G = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     return connected_components(G, directed=False)[1]
 

@@ -9,6 +9,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from snk.geometry import edge_graph, face_areas
+
 from .cache import cached, content_key
 from .io import DataError, component_labels
 
@@ -72,12 +74,6 @@ class Shape:
         return src, arrays["rows"]
 
 
-def face_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    e1 = verts[faces[:, 1]] - verts[faces[:, 0]]
-    e2 = verts[faces[:, 2]] - verts[faces[:, 0]]
-    return 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
-
-
 def cotan_laplacian(verts: np.ndarray, faces: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """Positive semi-definite cotangent Laplacian and lumped (one third of adjacent areas) mass."""
     import potpourri3d as pp3d
@@ -109,13 +105,6 @@ def laplacian_eigen(verts: np.ndarray, faces: np.ndarray, k: int, source: str) -
     # A deterministic sign per eigenvector, so cached bases do not depend on ARPACK's start.
     evecs *= np.where(np.sum(evecs * mass[:, None], axis=0) < 0, -1.0, 1.0)
     return {"evals": evals, "evecs": evecs, "mass": mass}
-
-
-def edge_graph(verts: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    w = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
-    G = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(len(verts), len(verts))).tocsr()
-    return G.maximum(G.T)
 
 
 def geodesic_rows(verts: np.ndarray, faces: np.ndarray, sources: np.ndarray, solver: str) -> np.ndarray:

@@ -16,6 +16,7 @@ from scipy.spatial import cKDTree
 from eval import datasets as ds
 from eval import store
 from protocols import get_protocol
+from snk.geometry import face_normals_areas
 
 
 def coordinate_colours(verts: np.ndarray) -> np.ndarray:
@@ -30,8 +31,7 @@ def _draw(ax, verts, faces, colours, title, alpha=1.0):
     v = verts[:, [0, 2, 1]] * np.array([1, -1, 1])  # y up on the page, looking along -z
     tri = v[faces]
     face_rgb = colours[faces].mean(1)
-    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    normals, _ = face_normals_areas(v, faces)
     shade = 0.55 + 0.45 * np.abs(normals @ np.array([0.3, -0.8, 0.5]) / np.linalg.norm([0.3, -0.8, 0.5]))
     coll = Poly3DCollection(tri, facecolors=np.clip(face_rgb * shade[:, None], 0, 1), edgecolor="none", alpha=alpha)
     ax.add_collection3d(coll)

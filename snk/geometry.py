@@ -1,4 +1,8 @@
-"""Per-mesh precomputation for SNK on numpy arrays: normals, DiffusionNet gradients, PriMo adjacency."""
+"""Mesh geometry on numpy arrays, the one home of it in the project: face normals and areas, vertex
+normals, edge lists, and SNK's per-mesh precomputation (DiffusionNet gradients, PriMo adjacency).
+
+No torch here: the harness (loading, metrics, diagnostics) and the baselines use these functions too.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +10,37 @@ import numpy as np
 import scipy.sparse as sp
 
 
+def face_edges(faces: np.ndarray) -> np.ndarray:
+    """(3F, 2) the edges of every face as vertex pairs, in the faces' order: all (0, 1), then (1, 2), (2, 0).
+
+    An edge shared by two faces appears twice (once each way on a consistently oriented mesh).
+    """
+    return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+
+
+def face_cross(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) (v1 - v0) x (v2 - v0) per face: the normal scaled by twice the face's area."""
+    return np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
+
+
+def face_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) area of every face."""
+    return np.linalg.norm(face_cross(verts, faces), axis=1) / 2
+
+
 def face_normals_areas(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    cross = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
+    """(unit normals (F, 3), areas (F,)); a zero-area face gets a zero normal."""
+    cross = face_cross(verts, faces)
     norm = np.linalg.norm(cross, axis=1)
     return cross / np.maximum(norm, 1e-30)[:, None], norm / 2
+
+
+def edge_graph(verts: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """Symmetric n x n sparse graph of the mesh's edges weighted by their lengths (Dijkstra geodesics)."""
+    e = face_edges(faces)
+    w = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
+    G = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(len(verts), len(verts))).tocsr()
+    return G.maximum(G.T)
 
 
 def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -33,7 +64,7 @@ def gradient_operators(verts: np.ndarray, faces: np.ndarray, eps: float = 1e-5) 
     """(gradX, gradY), each n x n: least-squares gradient of a vertex function over the one-ring, in
     each vertex's tangent frame (as DiffusionNet builds them)."""
     n = len(verts)
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = face_edges(faces)
     e = np.unique(np.concatenate([e, e[:, ::-1]]), axis=0)  # directed edges i -> j, each once
     i, j = e[:, 0], e[:, 1]
     normals = vertex_normals(verts, faces)
@@ -61,7 +92,7 @@ def interior_edges(verts: np.ndarray, faces: np.ndarray, cap: float = 100.0) -> 
     weigh 1e10 times a normal edge and blow the energy up. On well-shaped meshes the cap never binds.
     """
     nf = len(faces)
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = face_edges(faces)
     face_of = np.tile(np.arange(nf), 3)
     key = np.sort(e, axis=1)
     order = np.lexsort((key[:, 1], key[:, 0]))
