@@ -29,7 +29,7 @@ def score(entry, root, pair, shape1, p2p_21, truth) -> float:
 
 def main() -> None:
     from eval import datasets as ds
-    from eval.align import align_source
+    from eval.align import align_source, resolve_prior
     from eval.matchers import parse_value, resolve_config
     from protocols import get_protocol
     from snk.matcher import fit_copies, output_map
@@ -39,6 +39,7 @@ def main() -> None:
     ap.add_argument("--split", default="train")
     ap.add_argument("--pairs", type=int, default=8)
     ap.add_argument("--align", default="oracle")
+    ap.add_argument("--prior", default="protocol", help="align_prior for --align auto (protocol, upright, none)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--at", type=int, nargs="+", default=[50, 100, 150, 200, 250, 300])
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
@@ -53,25 +54,26 @@ def main() -> None:
         for line in out.read_text().splitlines():
             r = json.loads(line)
             done.add((r["pair"], r["seed"], json.dumps(r["sets"], sort_keys=True), r["align"]))
+    align_label = args.align + ("/" + args.prior if args.align == "auto" else "")
     for p in pairs:
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
         truth = ds.pair_truth(entry, root, p)
-        s2a, align_info = align_source(args.align, s1, s2, truth)
+        s1a, s2a, align_info = align_source(args.align, s1, s2, truth, resolve_prior(args.prior, entry))
         for seed in args.seeds:
-            key = (p.id, seed, json.dumps(sets, sort_keys=True), args.align)
+            key = (p.id, seed, json.dumps(sets, sort_keys=True), align_label)
             if key in done:
                 continue
             cfg = resolve_config("snk", {**sets, "seed": seed, "iterations": max(args.at)})
             t0 = time.perf_counter()
-            res = fit_copies(s1, s2a, cfg, snapshots=tuple(args.at))
+            res = fit_copies(s1a, s2a, cfg, snapshots=tuple(args.at))
             fit_s = time.perf_counter() - t0
             errors = {}
             for at in args.at:
                 snap = res["fit"]["snapshots"].get(at, res["fit"])  # a fit stopped early: its final best
-                p2p_21, _ = output_map(s1, s2a, res["c1"], res["c2"], snap["X3"], snap["C12"], cfg)
+                p2p_21, _ = output_map(s1a, s2a, res["c1"], res["c2"], snap["X3"], snap["C12"], cfg)
                 errors[at] = score(entry, root, p, s1, p2p_21, truth)
             info = res["fit"]["info"]
-            row = {"dataset": entry["name"], "pair": p.id, "seed": seed, "sets": sets, "align": args.align,
+            row = {"dataset": entry["name"], "pair": p.id, "seed": seed, "sets": sets, "align": align_label,
                    "errors": errors, "iterations": info["iterations"], "best_iteration": info["best_iteration"],
                    "fit_s": fit_s, "s_per_it": info["seconds_per_iteration"],
                    "align_choice": align_info.get("align_choice")}
@@ -80,9 +82,9 @@ def main() -> None:
             print(f"{p.id} seed {seed}: " + " ".join(f"{a}:{e:.2f}" for a, e in errors.items())
                   + f"  ({info['iterations']} its, {info['seconds_per_iteration']:.3f} s/it)", flush=True)
     rows = [json.loads(line) for line in out.read_text().splitlines()]
-    rows = [r for r in rows if r["sets"] == sets and r["align"] == args.align and r["dataset"] == entry["name"]]
+    rows = [r for r in rows if r["sets"] == sets and r["align"] == align_label and r["dataset"] == entry["name"]]
     if rows:
-        print(f"{entry['name']} {args.split}, {len(rows)} fits, align={args.align}, sets={sets}: mean error x100 by iterations")
+        print(f"{entry['name']} {args.split}, {len(rows)} fits, align={align_label}, sets={sets}: mean error x100 by iterations")
         for at in args.at:
             print(f"  {at:>5} iterations: {np.mean([r['errors'][str(at)] if str(at) in r['errors'] else r['errors'][at] for r in rows]):6.2f}")
 
