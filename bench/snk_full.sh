@@ -1,20 +1,29 @@
 #!/bin/bash
-# Fast SNK (`snk`) on every test pair of the four benchmarks, two pairs side by side (one thread each),
-# resumable: rerunning continues where a stopped run left off. Usage: bash bench/snk_full.sh OUT [JOBS [FIRST]]
+# One method on every test pair of the four benchmarks, pairs side by side (one thread each),
+# resumable: rerunning the same command continues where a stopped run left off.
+#   bash bench/snk_full.sh RESULTS [JOBS [FIRST]] [-- RUN-OPTIONS ...]
+# METHOD (default snk) picks the method; options after `--` go to every `snk-bench run`, for example
+#   METHOD=snk bash bench/snk_full.sh RESULTS 2 40 -- --set align=oracle
 # With FIRST, a spread sample of FIRST pairs of every dataset runs before the rest, so that a run stopped
 # early still covers all four datasets (the sample's rows are the full run's rows: nothing is repeated).
+# DATASETS (default "faust smal shrec19 scape") sets which datasets run, in that order.
 set -u
-OUT=${1:?results folder}
-JOBS=${2:-2}
-FIRST=${3:-}
+POS=()
+while [ $# -gt 0 ] && [ "$1" != "--" ]; do POS+=("$1"); shift; done
+[ "${1:-}" = "--" ] && shift
+OUT=${POS[0]:?results folder}
+JOBS=${POS[1]:-2}
+FIRST=${POS[2]:-}
+METHOD=${METHOD:-snk}
 TC=$(ls /usr/lib/*/libtcmalloc.so.4 2>/dev/null | head -1)
-DATASETS="faust scape smal shrec19"
+DATASETS=${DATASETS:-"faust smal shrec19 scape"}
+snk-bench prepare shrec19 >/dev/null || exit 1  # the rebuilt SHREC'19 copy (seconds)
 if [ -n "$FIRST" ]; then
     for D in $DATASETS; do
-        LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method snk --jobs "$JOBS" --out "$OUT" --pairs "$FIRST" \
-            --retry-failed --no-plot || exit 1
+        LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --out "$OUT" --pairs "$FIRST" \
+            --retry-failed --no-plot "$@" || exit 1
     done
 fi
 for D in $DATASETS; do
-    LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method snk --jobs "$JOBS" --out "$OUT" --retry-failed || exit 1
+    LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --out "$OUT" --retry-failed "$@" || exit 1
 done
