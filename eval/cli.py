@@ -78,17 +78,19 @@ def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, ret
     from reports.plots import plot_curves
     from reports.tables import run_label
 
-    from .runner import execute, plan_run
+    from .runner import RunOptions, execute, plan_run
     from .store import results_root
 
+    options = RunOptions(jobs=jobs, retry_failed=retry_failed, timeout_s=timeout_per_pair, max_mem_mb=max_memory,
+                         backend=backend, scheduler=scheduler, workers=workers)
     try:
-        plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, out, data_root, geodesic, split, sample)
+        plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, out, data_root, geodesic, split, sample,
+                        options)
     except (DataError, KeyError) as exc:
         raise click.ClickException(str(exc).strip('"'))
-    plan.timeout_s, plan.max_mem_mb = timeout_per_pair, max_memory
     for note in plan.notes:
         click.echo(f"note: {note}", err=True)
-    summary = execute(plan, jobs=jobs, retry_failed=retry_failed, backend=backend, scheduler=scheduler, workers=workers)
+    summary = execute(plan)
     summary["label"] = run_label(plan.spec)
     _print_summary(summary)
     if not no_plot and summary["pairs_ok"]:

@@ -4,17 +4,20 @@ A matcher is a function `match(shape1, shape2, cfg) -> dict` registered under a 
 configuration. It gets two `eval.shapes.Shape` objects (shape 1 = target, shape 2 = source) and returns
 at least `p2p_21` (vertex of shape 1 for every vertex of shape 2); optional keys: `C12` (functional map),
 `arrays` (named numpy arrays worth storing, such as a deformed shape) and `info` (JSON-able extras
-such as loss curves or timings).
+such as loss curves or timings). A matcher that takes a keyword argument `ctx` also gets the run's
+`MatchContext` (a scratch folder for resumable state, whether to be quiet).
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+import inspect
 import json
 import os
 import sys
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -25,21 +28,24 @@ PROVIDERS = ("baselines.matchers", "baselines.peers", "snk.matcher")
 PLUGINS_ENV = "SNK_BENCH_MATCHERS"
 
 
-# A per-pair scratch folder the runner sets while a matcher runs (None outside a run). Matchers keep
-# resumable state there (SNK's checkpoints); the runner removes it once the pair's row is stored.
-_scratch: Path | None = None
+@dataclass(frozen=True)
+class MatchContext:
+    """What the harness tells a matcher about the pair at hand, beside its configuration. A matcher gets
+    it as the keyword argument `ctx` if its function takes one (`match(shape1, shape2, cfg, ctx=None)`).
 
+    `scratch`: a per-pair folder for resumable state (SNK's checkpoints), removed once the pair's row is
+    stored; None outside a run. `quiet`: no per-iteration progress output (Dask workers, SNK_BENCH_QUIET).
+    """
 
-def scratch_file(name: str) -> Path | None:
-    if _scratch is None:
-        return None
-    _scratch.mkdir(parents=True, exist_ok=True)
-    return _scratch / name
+    scratch: Path | None = None
+    quiet: bool = False
 
-
-def set_scratch(path: Path | None) -> None:
-    global _scratch
-    _scratch = path
+    def scratch_file(self, name: str) -> Path | None:
+        """A path for `name` in the scratch folder (created), or None when there is none."""
+        if self.scratch is None:
+            return None
+        self.scratch.mkdir(parents=True, exist_ok=True)
+        return self.scratch / name
 
 
 def register(name: str, defaults: dict, description: str = "", kind: str = "ours") -> Callable:
@@ -48,7 +54,8 @@ def register(name: str, defaults: dict, description: str = "", kind: str = "ours
         known = MATCHERS.get(name)
         if known is not None and (known["fn"].__module__, known["fn"].__qualname__) != (fn.__module__, fn.__qualname__):
             raise ValueError(f"method name {name!r} is taken (by {known['fn'].__module__}.{known['fn'].__qualname__})")
-        MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description, "kind": kind}
+        MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description, "kind": kind,
+                          "takes_ctx": "ctx" in inspect.signature(fn).parameters}
         return fn
     return deco
 
@@ -134,8 +141,10 @@ def resolve_config(name: str, sets: dict | None = None) -> dict:
     return cfg
 
 
-def run_matcher(name: str, shape1, shape2, cfg: dict) -> dict:
-    out = get_matcher(name)["fn"](shape1, shape2, cfg)
+def run_matcher(name: str, shape1, shape2, cfg: dict, ctx: MatchContext | None = None) -> dict:
+    """The map of method `name` from shape 2 to shape 1, checked; `ctx` reaches matchers that take it."""
+    matcher = get_matcher(name)
+    out = matcher["fn"](shape1, shape2, cfg, ctx=ctx) if matcher["takes_ctx"] else matcher["fn"](shape1, shape2, cfg)
     p2p = out.get("p2p_21")
     if p2p is None or len(p2p) != shape2.n:
         raise RuntimeError(f"method {name!r} returned a point map of length {None if p2p is None else len(p2p)}, "

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from baselines.descriptors import hks, wks
 from baselines.fmaps import fm_to_p2p, p2p_to_fm, zoomout
-from eval.matchers import register, scratch_file
+from eval.matchers import register
 from eval.shapes import Shape, decimate
 
 from .geometry import gradient_operators, interior_edges, vertex_normals
@@ -122,18 +122,19 @@ def output_map(shape1, shape2, c1, c2, X3c: np.ndarray, C12c: np.ndarray, cfg: d
     return p2p_21, X3
 
 
-def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = ()) -> dict:
+def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = (), ctx=None) -> dict:
     """The SNK fit on the (decimated) copies: {"c1", "c2", "fit", "geometry_s"}."""
     t0 = time.perf_counter()
     c1, c2 = coarse_copy(shape1, cfg.get("coarse_verts", 0)), coarse_copy(shape2, cfg.get("coarse_verts", 0))
     a1, a2 = pair_arrays(c1, cfg), pair_arrays(c2, cfg)
     geometry_s = time.perf_counter() - t0
-    fit = fit_pair(a1, a2, cfg, checkpoint=scratch_file("snk-checkpoint.pt"), snapshots=snapshots)
+    fit = fit_pair(a1, a2, cfg, checkpoint=ctx.scratch_file("snk-checkpoint.pt") if ctx else None,
+                   progress=None if ctx is None else not ctx.quiet, snapshots=snapshots)
     return {"c1": c1, "c2": c2, "fit": fit, "geometry_s": geometry_s}
 
 
-def match_snk(shape1, shape2, cfg: dict) -> dict:
-    res = fit_copies(shape1, shape2, cfg)
+def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
+    res = fit_copies(shape1, shape2, cfg, ctx=ctx)
     c1, c2, fit = res["c1"], res["c2"], res["fit"]
     t1 = time.perf_counter()
     p2p_21, X3 = output_map(shape1, shape2, c1, c2, fit["X3"], fit["C12"], cfg)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+from pathlib import Path
 
 import numpy as np
 from click.testing import CliRunner
@@ -10,7 +12,8 @@ from click.testing import CliRunner
 from eval import store
 from eval.cli import main
 from eval.datasets import spread_sample
-from eval.runner import execute, plan_run
+from eval.provenance import code_revision
+from eval.runner import RunOptions, execute, plan_run
 
 
 def test_rows_carry_what_reproduces_them(tmp_path):
@@ -100,14 +103,13 @@ def test_default_run_beats_the_sanity_floor(tmp_path):
 
 
 def test_time_and_memory_limits_fail_the_pair_not_the_run(tmp_path):
-    plan = plan_run("synthetic", "zoomout", pairs=2, out=tmp_path / "t")
-    plan.timeout_s = 0.01  # far below a ZoomOut pair even with every operator cached
+    # far below a ZoomOut pair even with every operator cached
+    plan = plan_run("synthetic", "zoomout", pairs=2, out=tmp_path / "t", options=RunOptions(timeout_s=0.01))
     s = execute(plan, progress=False)
     assert s["pairs_failed"] == 2 and s["pairs_ok"] == 0
     assert all("time limit of 0.01 s" in r["error"] for r in store.load_rows(plan.rdir))
     plan = plan_run("synthetic", "zoomout", pairs=2, out=tmp_path / "m")
-    plan.max_mem_mb = 1.0  # below any process's footprint: the guard must trip
-    s = execute(plan, progress=False)
+    s = execute(plan, progress=False, max_mem_mb=1.0)  # below any process's footprint: the guard must trip
     assert s["pairs_failed"] == 2
     assert all("memory limit of 1 MB" in r["error"] for r in store.load_rows(plan.rdir))
     ok = execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path / "ok"), progress=False)
@@ -129,22 +131,70 @@ def test_retry_failed_recomputes_failed_pairs(tiny_dataset, tmp_path):
     assert retried["pairs_ok"] == 3 and retried["pairs_failed"] == 0  # ...until asked to retry them
 
 
-def test_rows_name_the_code_that_produced_them(tmp_path):
-    """The stored commit is this checkout's HEAD (marked +dirty with uncommitted changes), None outside git."""
-    import subprocess
-    from pathlib import Path
+def _git(repo, *args) -> str:
+    return subprocess.run(["git", "-C", str(repo), "-c", "user.name=test", "-c", "user.email=test@example.org", *args],
+                          capture_output=True, text=True, check=True).stdout.strip()
 
-    import eval.runner as runner
 
-    repo = Path(runner.__file__).resolve().parent.parent
-    head = subprocess.run(["git", "-C", str(repo), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True)
+def test_code_revision_is_the_commit_marked_dirty_by_tracked_changes(tmp_path):
+    """A repository made here: its HEAD, +dirty once a tracked file changes (not for an untracked one),
+    and None for a folder that is not the top of a checkout."""
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    (repo / "a.py").write_text("x = 1\n")
+    _git(repo, "add", "a.py")
+    _git(repo, "commit", "-q", "-m", "first")
+    head = _git(repo, "rev-parse", "HEAD")
+    assert code_revision(repo) == head
+    (repo / "untracked.py").write_text("y = 1\n")
+    assert code_revision(repo) == head
+    (repo / "a.py").write_text("x = 2\n")
+    assert code_revision(repo) == head + "+dirty"
+    _git(repo, "commit", "-q", "-am", "second")
+    assert code_revision(repo) == _git(repo, "rev-parse", "HEAD") != head
+    (repo / "sub").mkdir()
+    assert code_revision(repo / "sub") is None  # inside a checkout but not its top: someone else's repository
+    (tmp_path / "plain").mkdir()
+    assert code_revision(tmp_path / "plain") is None
+
+
+def test_rows_record_the_commit_of_this_checkout(tmp_path):
     plan = plan_run("synthetic", "nn-xyz", pairs=1, out=tmp_path)
     execute(plan, progress=False)
     stored = store.load_rows(plan.rdir)[0]["versions"]["snk-bench-commit"]
-    if head.returncode == 0 and Path(head.stdout.split()[0]).resolve() == repo:
-        assert stored is not None and stored.split("+")[0] == head.stdout.split()[1]
-        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True).stdout.strip()
-        assert stored.endswith("+dirty") == bool(dirty)
-    else:
-        assert stored is None
+    head = _git(Path(__file__).resolve().parents[1], "rev-parse", "HEAD")
+    assert stored in (head, head + "+dirty")
+
+
+def test_matchers_that_take_ctx_get_the_pair_scratch_folder_and_quiet_flag(tmp_path):
+    """The scratch folder is the pair's, kept while the pair fails (resumable state) and removed once its
+    row is stored ok; quiet follows the run options."""
+    from scipy.spatial import cKDTree
+
+    from eval import matchers
+
+    @matchers.register("ctx-probe", {"fail": False}, "test: records the context it gets")
+    def probe(shape1, shape2, cfg, ctx=None):
+        ctx.scratch_file("state.txt").write_text("resumable")
+        if cfg["fail"]:
+            raise RuntimeError("probe failed on purpose")
+        _, p2p_21 = cKDTree(shape1.verts_unit).query(shape2.verts_unit)
+        return {"p2p_21": p2p_21, "info": {"scratch": str(ctx.scratch), "quiet": ctx.quiet}}
+
+    try:
+        failing = plan_run("synthetic", "ctx-probe", {"fail": True}, pairs=1, out=tmp_path)
+        execute(failing, progress=False)
+        pid = failing.pairs[0].id
+        assert (failing.rdir / "pairs" / f"{pid}.work" / "state.txt").read_text() == "resumable"
+        plan = plan_run("synthetic", "ctx-probe", pairs=1, out=tmp_path)
+        execute(plan, progress=False)
+        row = store.load_rows(plan.rdir)[0]
+        assert row["status"] == "ok" and row["info"]["quiet"] is False
+        assert row["info"]["scratch"] == str(plan.rdir / "pairs" / f"{pid}.work")
+        assert not (plan.rdir / "pairs" / f"{pid}.work").exists()
+        quiet = plan_run("synthetic", "ctx-probe", pairs=1, out=tmp_path / "quiet", options=RunOptions(quiet=True))
+        execute(quiet, progress=False)
+        assert store.load_rows(quiet.rdir)[0]["info"]["quiet"] is True
+    finally:
+        matchers.MATCHERS.pop("ctx-probe", None)

@@ -1,0 +1,109 @@
+"""One pair: claim it, load it, align and match it under the per-pair limits, score it, store its row."""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import time
+import traceback
+
+import numpy as np
+
+from . import datasets as ds
+from . import store
+from .align import align_source
+from .diagnostics import map_diagnostics
+from .limits import PairLimitExceeded, PeakRSS
+from .matchers import MatchContext, load_plugins, run_matcher
+from .metrics import pair_errors, pair_summary
+from .plan import RunOptions, RunPlan
+from .provenance import versions
+
+
+def prepare_shape(entry: dict, root, name: str, geodesic: str) -> None:
+    """Load a target shape and cache its geodesic rows; an error is reported by its pairs, with the file."""
+    try:
+        ds.load_shape(entry, root, name).geodesics(ds.eval_sources(entry, root, name), geodesic)
+    except Exception:  # the pairs of this shape fail below, each storing the message
+        pass
+
+
+def evaluate_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
+    """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped."""
+    load_plugins(plan.plugins)
+    done = (store.read_row(store.row_path(plan.rdir, pair.id)) or {}).get("status") == "ok"
+    if done or not store.claim(plan.rdir, pair.id):  # finished meanwhile, or another live run holds it
+        return {"pair_id": pair.id, "status": "elsewhere", "error": None, "mean_error_x100": None}
+    try:
+        return score_pair(plan, pair, options)
+    finally:
+        store.release(plan.rdir, pair.id)
+
+
+def seed_everything(seed: int) -> None:
+    """numpy's and (where installed) torch's global generators, as every matcher starts from them."""
+    np.random.seed(seed)
+    try:
+        import torch
+
+        torch.manual_seed(seed)
+    except ImportError:
+        pass
+
+
+def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
+    """Run the matcher on one pair, score it, store the row; a failure is stored as a failed row."""
+    ctx = MatchContext(scratch=plan.rdir / "pairs" / f"{pair.id}.work", quiet=options.quiet)  # kept until stored
+    row = {"pair_id": pair.id, "pair": [pair.a, pair.b], "shape1": pair.shape1, "shape2": pair.shape2,
+           "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
+           "config": plan.cfg, "config_hash": store.run_key(plan.spec), "align": plan.cfg.get("align", "n/a"),
+           "geodesic": plan.geodesic, "seed": plan.cfg.get("seed", 0), "versions": versions(),
+           "host": platform.node(), "pid": os.getpid(), "started": time.time()}
+    arrays = {}
+    try:
+        t0 = time.perf_counter()
+        s1 = ds.load_shape(plan.entry, plan.root, pair.shape1)
+        s2 = ds.load_shape(plan.entry, plan.root, pair.shape2)
+        gt = ds.pair_truth(plan.entry, plan.root, pair)
+        load_s = time.perf_counter() - t0
+        seed_everything(int(plan.cfg.get("seed", 0)))
+        with PeakRSS(options.timeout_s, options.max_mem_mb) as mem:
+            t1 = time.perf_counter()
+            s1_in, s2_in, align_info = (align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"))
+                                        if "align" in plan.cfg else (s1, s2, {}))
+            out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, ctx)
+            match_wall = time.perf_counter() - t1
+        info = {**out.get("info", {}), **align_info}
+        # Spectral operators count as preprocessing at the cost they had when computed, cached or not.
+        spectral_s = s1.timings.get("spectral_s", 0.0) + s2.timings.get("spectral_s", 0.0)
+        extra_pre = float(info.get("preprocess_s", 0.0))
+        t2 = time.perf_counter()
+        src, rows = s1.geodesics(ds.eval_sources(plan.entry, plan.root, pair.shape1), plan.geodesic)
+        p2p_21 = np.asarray(out["p2p_21"], dtype=np.int64)
+        err = pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows)
+        err_sym = pair_errors(p2p_21, gt["sym1"], gt["idx2"], src, rows) if "sym1" in gt else None
+        row.update(pair_summary(err, err_sym))
+        row["diagnostics"] = map_diagnostics(p2p_21, s1, s2)
+        row.update({"status": "ok", "error": None, "n1": s1.n, "n2": s2.n,
+                    "timings": {"load_s": load_s, "preprocess_s": spectral_s + extra_pre,
+                                "match_s": match_wall - extra_pre, "total_s": spectral_s + match_wall,
+                                "eval_s": time.perf_counter() - t2},
+                    "peak_rss_mb": mem.peak, "peak_rss_delta_mb": mem.peak - mem.start, "info": info})
+        arrays = {"p2p_21": p2p_21, "errors": err.astype(np.float32)}
+        if err_sym is not None:
+            arrays["errors_sym"] = err_sym.astype(np.float32)
+        if out.get("C12") is not None:
+            arrays["C12"] = np.asarray(out["C12"], dtype=np.float32)
+        arrays.update(out.get("arrays", {}))
+        if "X3" in arrays and "align_target_rotation" in align_info:  # back to the target's own frame
+            arrays["X3"] = (arrays["X3"] @ np.asarray(align_info["align_target_rotation"]).T).astype(np.float32)
+    except (Exception, PairLimitExceeded) as exc:  # one bad pair must not stop a benchmark of hundreds
+        row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(limit=8)})
+        arrays = {}
+    row["finished"] = time.time()
+    store.write_pair(plan.rdir, row, arrays)
+    if row["status"] == "ok":
+        shutil.rmtree(ctx.scratch, ignore_errors=True)
+    return {k: row.get(k) for k in ("pair_id", "status", "error", "mean_error_x100")}

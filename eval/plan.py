@@ -1,0 +1,105 @@
+"""A run resolved once, in the parent process: which pairs, the full configuration, the run key, the
+results folder, and how to carry it out (RunOptions)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from protocols import get_protocol
+
+from . import datasets as ds
+from . import store
+from .align import ALIGN_RULES, WKS_MODES, resolve_prior
+from .matchers import plugin_entries, resolve_config
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a run is carried out. None of it changes a pair's numbers, so none of it is in the run key.
+
+    `progress`: the runner's progress bars. `quiet`: no per-iteration output from the matchers (SNK's
+    bar); default from SNK_BENCH_QUIET=1, and always on with a Dask backend. `timeout_s`, `max_mem_mb`:
+    a pair past them is stored as failed (--timeout-per-pair, --max-memory).
+    """
+
+    jobs: int = 1
+    retry_failed: bool = False
+    progress: bool = True
+    quiet: bool = field(default_factory=lambda: os.environ.get("SNK_BENCH_QUIET") == "1")
+    timeout_s: float | None = None
+    max_mem_mb: float | None = None
+    backend: str = "local"
+    scheduler: str | None = None
+    workers: int = 2
+
+
+@dataclass
+class RunPlan:
+    """Everything a run needs, resolved once in the parent process."""
+
+    entry: dict
+    root: Path | None
+    method: str
+    cfg: dict
+    geodesic: str
+    pairs: list
+    total_pairs: int
+    rdir: Path
+    spec: dict
+    notes: list = field(default_factory=list)
+    options: RunOptions = field(default_factory=RunOptions)
+    plugins: list = field(default_factory=plugin_entries)  # loaded in every worker, which may predate the variable
+
+
+def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | None = None,
+             pair: str | None = None, out: Path | None = None, data_root: str | None = None,
+             geodesic: str = "heat", split: str = "test", sample: str = "spread",
+             options: RunOptions | None = None) -> RunPlan:
+    """The run of `method` on `dataset`: its protocol pairs (all, a sample of `pairs`, or one `pair`
+    "A,B"), configuration (defaults overridden by `sets`), run key and folder under `out`."""
+    entry = get_protocol(dataset)
+    root = ds.data_root(data_root)
+    cfg = resolve_config(method, sets)
+    if cfg.get("align") == "protocol":  # auto wherever the data is not known to be pre-aligned
+        cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
+    if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
+        cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
+    all_p, notes = ds.all_pairs(entry, root, split)
+    if pair:
+        a, _, b = pair.partition(",")
+        chosen = [p for p in all_p if (p.a, p.b) == (a, b)]
+        if not chosen and entry["pairs"]["kind"] == "unordered":  # either order names an unordered pair
+            chosen = [p for p in all_p if (p.a, p.b) == (b, a)]
+        if not chosen:
+            raise ds.DataError(f"{entry['name']}: pair {pair!r} is not in the {split} pairs of the protocol")
+    elif pairs and sample == "first":  # the protocol's first N pairs, as some papers' subsets are drawn
+        chosen = all_p[:pairs]
+    elif pairs:
+        chosen = ds.spread_sample(all_p, pairs)
+    else:
+        chosen = all_p
+    spec = {"dataset": entry["name"], "rebuilt": bool(entry.get("rebuilt")), "method": method, "config": cfg,
+            "geodesic": geodesic, "split": split, "pairs_kind": entry["pairs"]["kind"],
+            "ground_truth": entry["ground_truth"]["kind"]}
+    if cfg.get("align") in ALIGN_RULES:
+        spec["align_rule"] = ALIGN_RULES[cfg["align"]]
+    helpers = helper_configs(cfg)
+    if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
+        spec["helpers"] = helpers
+    return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
+                   store.run_dir(store.results_root(out), spec), spec, notes, options or RunOptions())
+
+
+def helper_configs(cfg: dict) -> dict:
+    """Configurations of the matchers a configuration calls (its ZoomOut start, the wks alignment), nested."""
+    names = {cfg["start"]} if "start" in cfg else set()
+    if cfg.get("align") in WKS_MODES:
+        names.add("wks")
+    out = {}
+    for name in sorted(names):
+        sub = resolve_config(name)
+        out[name] = sub
+        out.update(helper_configs(sub))
+    return out
