@@ -76,3 +76,39 @@ def run_summary(errors_per_pair: list[np.ndarray], flip_means: list[float] | Non
     if flip_means is not None and all(f is not None for f in flip_means):
         out["mean_error_flip_x100"] = float(np.average(flip_means, weights=counts))
     return out
+
+
+def summarise_run(run, pairs_total: int | None) -> dict:
+    """The summary of a stored run (an `eval.store.StoredRun`, restricted to the pairs wanted) that
+    `snk-bench run` prints and every report shows, by one set of rules:
+
+    errors over all points of the finished pairs; the flip-aware mean where every finished pair has
+    one; a bootstrap interval when the finished pairs are fewer than `pairs_total` (None: unknown,
+    counted as a sample); seconds per pair and stage as means, peak memory as the maximum, and the
+    ground-truth-free diagnostics as means over the pairs that carry them. Missing figures are None.
+    """
+    ok = run.ok
+    errors = [run.errors(r) for r in ok]
+    flips = [r.get("mean_error_flip_x100") for r in ok]
+    figures = run_summary(errors, flips, sampled=pairs_total is None or len(ok) < pairs_total)
+
+    def mean(values):
+        return float(np.mean(values)) if values else None
+
+    return {
+        "pairs_ok": len(ok), "pairs_failed": sum(r.get("status") == "failed" for r in run.rows),
+        "pairs_total": pairs_total,
+        **{k: figures.get(k) for k in ("mean_error_x100", "median_error_x100", "auc", "mean_error_flip_x100",
+                                       "ci95", "curve_025", "curve_010")},
+        "seconds_per_pair": mean([r["timings"]["total_s"] for r in ok]),
+        "preprocess_s_per_pair": mean([r["timings"]["preprocess_s"] for r in ok]),
+        "match_s_per_pair": mean([r["timings"]["match_s"] for r in ok]),
+        "peak_rss_mb": float(np.max([r["peak_rss_mb"] for r in ok])) if ok else None,
+        "orientation": mean_diagnostic(ok, "orientation"), "distortion": mean_diagnostic(ok, "distortion"),
+    }
+
+
+def mean_diagnostic(rows: list[dict], name: str) -> float | None:
+    """Mean of a ground-truth-free diagnostic over the rows that carry it (None when none does)."""
+    vals = [r["diagnostics"][name] for r in rows if r.get("diagnostics", {}).get(name) is not None]
+    return float(np.nanmean(vals)) if vals else None

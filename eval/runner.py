@@ -9,12 +9,10 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-import numpy as np
-
 from . import store
 from .backends import parallel_backend
 from .evaluate import evaluate_pair, prepare_shape
-from .metrics import run_summary
+from .metrics import summarise_run
 from .plan import RunOptions, RunPlan, plan_run
 
 __all__ = ["RunOptions", "RunPlan", "execute", "plan_run", "summarise"]
@@ -63,25 +61,9 @@ def _run_pairs(plan: RunPlan, todo: list, options: RunOptions) -> None:
 
 
 def summarise(plan: RunPlan) -> dict:
-    """Summary over the plan's pairs from the stored rows and arrays alone."""
-    wanted = {p.id for p in plan.pairs}
-    rows = [r for r in store.load_rows(plan.rdir) if r["pair_id"] in wanted]
-    ok = [r for r in rows if r["status"] == "ok"]
-    errors = [store.load_arrays(plan.rdir, r["pair_id"])["errors"].astype(np.float64) for r in ok]
-    flips = [r.get("mean_error_flip_x100") for r in ok]
-    summ = run_summary(errors, flips if ok and "mean_error_flip_x100" in ok[0] else None,
-                       sampled=len(plan.pairs) < plan.total_pairs)
-    secs = [r["timings"]["total_s"] for r in ok]
-    return {
-        "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
-        "run": plan.rdir.name, "results": str(plan.rdir), "geodesic": plan.geodesic,
-        "align": plan.cfg.get("align", "n/a"),
-        "pairs_total": plan.total_pairs, "pairs_selected": len(plan.pairs),
-        "pairs_ok": len(ok), "pairs_failed": sum(r["status"] == "failed" for r in rows),
-        "mean_error_x100": summ.get("mean_error_x100"), "median_error_x100": summ.get("median_error_x100"),
-        "auc": summ.get("auc"), "mean_error_flip_x100": summ.get("mean_error_flip_x100"),
-        "ci95": summ.get("ci95"),
-        "seconds_per_pair": float(np.mean(secs)) if secs else None,
-        "preprocess_s_per_pair": float(np.mean([r["timings"]["preprocess_s"] for r in ok])) if ok else None,
-        "match_s_per_pair": float(np.mean([r["timings"]["match_s"] for r in ok])) if ok else None,
-    }
+    """Summary over the plan's pairs from the stored rows and arrays alone (eval.metrics.summarise_run)."""
+    run = store.read_run(plan.rdir, plan.spec).only(p.id for p in plan.pairs)
+    return {"dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
+            "run": plan.rdir.name, "results": str(plan.rdir), "geodesic": plan.geodesic,
+            "align": plan.cfg.get("align", "n/a"), "pairs_selected": len(plan.pairs),
+            **summarise_run(run, plan.total_pairs)}

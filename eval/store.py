@@ -11,6 +11,7 @@ import json
 import os
 import socket
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -133,3 +134,36 @@ def iter_runs(out: Path):
 def load_rows(rdir: Path) -> list[dict]:
     rows = [read_row(p) for p in sorted((rdir / "pairs").glob("*.json"))]
     return [r for r in rows if r]
+
+
+@dataclass
+class StoredRun:
+    """One stored run as read back: its folder, its specification and the rows of its pairs."""
+
+    rdir: Path
+    spec: dict
+    rows: list[dict]
+
+    @property
+    def ok(self) -> list[dict]:
+        """The rows of the pairs that finished."""
+        return [r for r in self.rows if r.get("status") == "ok"]
+
+    def only(self, pair_ids) -> StoredRun:
+        """The same run with only the rows of `pair_ids`."""
+        ids = set(pair_ids)
+        return StoredRun(self.rdir, self.spec, [r for r in self.rows if r["pair_id"] in ids])
+
+    def errors(self, row: dict) -> np.ndarray:
+        """The per-point errors of a finished pair (float64, as every summary computes with them)."""
+        return load_arrays(self.rdir, row["pair_id"])["errors"].astype(np.float64)
+
+
+def read_run(rdir: Path, spec: dict | None = None) -> StoredRun:
+    """The run stored in `rdir` (its spec read from run.json unless given)."""
+    return StoredRun(rdir, spec if spec is not None else read_row(rdir / "run.json") or {}, load_rows(rdir))
+
+
+def read_runs(out: Path) -> list[StoredRun]:
+    """Every run stored under the results folder `out`, in path order: what every report reads."""
+    return [read_run(rdir, spec) for rdir, spec in iter_runs(out)]

@@ -53,15 +53,15 @@ def _table(df, classes: list[str] | None = None) -> str:
     return f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
 
 
-def loss_curve_png(rdir: Path, spec: dict) -> bytes | None:
+def loss_curve_png(run: store.StoredRun) -> bytes | None:
     """SNK loss per term over iterations, for the run's median pair."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = sorted((r for r in store.load_rows(rdir) if r.get("status") == "ok" and r.get("info", {}).get("loss_curve")),
-                  key=lambda r: r["mean_error_x100"])
+    spec = run.spec
+    rows = sorted((r for r in run.ok if r.get("info", {}).get("loss_curve")), key=lambda r: r["mean_error_x100"])
     if not rows:
         return None
     row = rows[len(rows) // 2]
@@ -101,18 +101,19 @@ def write_html(out: Path, dest_dir: Path, gallery: bool = True, data_root: str |
     for png in sorted(plot_curves(out, dest_dir / "figures")):
         if png.suffix == ".png":
             parts.append(_img(png.read_bytes(), png.stem))
+    stored = store.read_runs(out)
     loss = []
-    for rdir, spec in store.iter_runs(out):
-        if spec["method"].startswith("snk"):
-            png = loss_curve_png(rdir, spec)
+    for run in stored:
+        if run.spec["method"].startswith("snk"):
+            png = loss_curve_png(run)
             if png:
-                loss.append(_img(png, f"loss {spec['dataset']} {spec['method']}"))
+                loss.append(_img(png, f"loss {run.spec['dataset']} {run.spec['method']}"))
     if loss:
         parts += ["<h2>SNK loss curves (median pair of each run)</h2>", *loss]
     if gallery:
         parts.append("<h2>Gallery: best, median and worst pair of every run</h2>")
-        for rdir, spec in store.iter_runs(out):
-            picks = pick_pairs(rdir)
+        for run in stored:
+            rdir, spec, picks = run.rdir, run.spec, pick_pairs(run)
             if not picks:
                 continue
             parts.append(f"<h3>{html.escape(spec['dataset'])}: {html.escape(run_label(spec))}</h3><div class=gallery>")

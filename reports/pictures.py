@@ -103,9 +103,9 @@ def render_pair(out: Path, dataset: str, method: str, pair: str, dest: Path, dat
     return dest
 
 
-def pick_pairs(rdir: Path) -> dict[str, dict]:
+def pick_pairs(run: store.StoredRun) -> dict[str, dict]:
     """The best, median and worst stored pair of a run, by mean error."""
-    ok = sorted((r for r in store.load_rows(rdir) if r["status"] == "ok"), key=lambda r: r["mean_error_x100"])
+    ok = sorted(run.ok, key=lambda r: r["mean_error_x100"])
     if not ok:
         return {}
     return {"best": ok[0], "median": ok[len(ok) // 2], "worst": ok[-1]}

@@ -6,31 +6,24 @@ from pathlib import Path
 
 import numpy as np
 
-from eval import store
-from eval.metrics import PRINCETON_T, curve
+from eval.metrics import PRINCETON_T
 
-from .tables import pairs_finished_by, run_dataset_label, run_label
+from .tables import run_dataset_label, run_label, summarised_runs
 
 
-def stored_curves(out: Path, pairs_of: str | None = None) -> dict[str, list[tuple[str, np.ndarray, int]]]:
-    """dataset label -> [(run label, all per-point errors, pairs)] for every run with ok pairs.
+def stored_curves(out: Path, pairs_of: str | None = None) -> dict[str, list[tuple[str, dict]]]:
+    """dataset label -> [(run label, its summary)] for every run with finished pairs (tables.summarised_runs).
 
     `pairs_of` (a run label) keeps only the pairs that run has finished, as `report --pairs-of` does,
     and leaves out runs that lack some of them: every curve is then over the same pairs.
     """
-    stored = [(rdir, spec, store.load_rows(rdir)) for rdir, spec in store.iter_runs(out)]
-    ref = pairs_finished_by(stored, pairs_of) if pairs_of else None
     by_ds: dict[str, list] = {}
-    for rdir, spec, rows in stored:
-        col = run_dataset_label(spec)
-        if ref is not None:
-            rows = [r for r in rows if r["pair_id"] in ref.get(col, ())]
-        ok = [r for r in rows if r.get("status") == "ok"]
-        if not ok or (ref is not None and len(ok) < len(ref[col])):
+    for run, summary in summarised_runs(out, pairs_of):
+        if not summary["pairs_ok"] or (pairs_of and summary["pairs_ok"] < summary["pairs_total"]):
             continue
-        errs = np.concatenate([store.load_arrays(rdir, r["pair_id"])["errors"] for r in ok])
-        label = run_label(spec) + (" (ground-truth alignment)" if spec["config"].get("align") == "oracle" else "")
-        by_ds.setdefault(col, []).append((label, errs, len(ok)))
+        oracle = run.spec["config"].get("align") == "oracle"
+        label = run_label(run.spec) + (" (ground-truth alignment)" if oracle else "")
+        by_ds.setdefault(run_dataset_label(run.spec), []).append((label, summary))
     return by_ds
 
 
@@ -49,8 +42,9 @@ def plot_curves(out: Path, dest: Path, datasets: list[str] | None = None, t_max:
         if datasets and not any(d.lower() in ds_name.lower() for d in datasets):
             continue
         fig, ax = plt.subplots(figsize=(5.5, 4.2))
-        for label, errs, n in sorted(runs, key=lambda r: np.mean(r[1])):
-            ax.plot(thresholds, 100 * curve(errs, thresholds), label=f"{label} ({100 * errs.mean():.1f}, {n} pairs)",
+        for label, summary in sorted(runs, key=lambda r: r[1]["mean_error_x100"]):
+            share = np.asarray(summary["curve_025"])[:len(thresholds)]  # the summary's curve is on PRINCETON_T
+            ax.plot(thresholds, 100 * share, label=f"{label} ({summary['mean_error_x100']:.1f}, {summary['pairs_ok']} pairs)",
                     linestyle="--" if "ground-truth alignment" in label else "-")
         ax.set_xlabel("geodesic error (fraction of sqrt(area))")
         ax.set_ylabel("% of points within error")

@@ -9,20 +9,30 @@ import numpy as np
 import pandas as pd
 
 from eval import store
+from eval.align import resolve_prior
 from eval.matchers import get_matcher
-from eval.metrics import auc, bootstrap_ci
-from protocols import PUBLISHED, all_protocols
+from eval.metrics import summarise_run
+from protocols import PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
 QUOTED_DATASET = {"SHREC19_r": "SHREC19_r_rebuilt"}
 
 
 def run_label(spec: dict) -> str:
-    """The method name, plus the options that differ from its defaults (and a non-default solver)."""
+    """The method name, plus the options that differ from its defaults (and a non-default solver).
+
+    An `align_prior` the harness resolved from the default (`protocol`: upright or none, by dataset) is
+    the default, not a choice, and is not shown: `snk` on FAUST_r is labelled `snk`.
+    """
     try:
-        defaults = get_matcher(spec["method"])["defaults"]
+        defaults = dict(get_matcher(spec["method"])["defaults"])
     except KeyError:
         defaults = {}
+    if spec["config"].get("align") == "auto":
+        try:
+            defaults["align_prior"] = resolve_prior(defaults.get("align_prior", "protocol"), get_protocol(spec["dataset"]))
+        except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
+            pass
     diff = [f"{k}={v}" for k, v in sorted(spec["config"].items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":
@@ -65,65 +75,62 @@ def total_pairs(dataset: str, split: str = "test") -> int | None:
         return None
 
 
-def pairs_finished_by(stored: list[tuple[Path, dict, list[dict]]], label: str) -> dict[str, set]:
+def pairs_finished_by(runs: list[store.StoredRun], label: str) -> dict[str, set]:
     """Dataset column -> ids of the pairs the run `label` has finished (its largest run, if several)."""
     ref: dict[str, set] = {}
-    for _, spec, rows in stored:
-        ids, col = {r["pair_id"] for r in rows if r.get("status") == "ok"}, run_dataset_label(spec)
-        if run_label(spec) == label and len(ids) > len(ref.get(col, ())):
+    for run in runs:
+        ids, col = {r["pair_id"] for r in run.ok}, run_dataset_label(run.spec)
+        if run_label(run.spec) == label and len(ids) > len(ref.get(col, ())):
             ref[col] = ids
     return ref
 
 
-def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
-    """One row per stored run: its summary over every pair stored for it.
+def summarised_runs(out: Path, pairs_of: str | None = None) -> list[tuple[store.StoredRun, dict]]:
+    """Every stored run with rows, and its summary (eval.metrics.summarise_run): what every report shows.
 
     `pairs_of` (a run label, as the leaderboard names it) restricts every run of a dataset to the pairs
     that run has finished, to compare methods on the same pairs while one of them is still running;
-    datasets without such a run are left out.
+    those pairs are then the total, and datasets without such a run are left out.
     """
-    stored = [(rdir, spec, store.load_rows(rdir)) for rdir, spec in store.iter_runs(out)]
-    ref = pairs_finished_by(stored, pairs_of) if pairs_of else {}
-    records = []
-    for rdir, spec, rows in stored:
-        col = run_dataset_label(spec)
+    runs = store.read_runs(out)
+    ref = pairs_finished_by(runs, pairs_of) if pairs_of else {}
+    summarised = []
+    for run in runs:
+        col = run_dataset_label(run.spec)
         if pairs_of:
             if col not in ref:
                 continue
-            rows = [r for r in rows if r["pair_id"] in ref[col]]
-        ok = [r for r in rows if r.get("status") == "ok"]
-        if not rows:
-            continue
-        errs = [store.load_arrays(rdir, r["pair_id"])["errors"].astype(np.float64) for r in ok]
-        allerr = np.concatenate(errs) if errs else np.array([])
-        means = [100 * e.mean() for e in errs]
-        counts = [len(e) for e in errs]
-        n_total = len(ref[col]) if pairs_of else total_pairs(spec["dataset"], spec.get("split", "test"))
-        sampled = n_total is None or len(ok) < n_total
-        flips = [r.get("mean_error_flip_x100") for r in ok]
-        records.append({
-            "dataset": col,
-            "method": run_label(spec), "kind": measured_kind(spec), "run": rdir.name, "path": str(rdir),
-            "pairs": len(ok), "pairs_total": n_total, "failed": sum(r.get("status") == "failed" for r in rows),
-            "mean_error_x100": float(100 * allerr.mean()) if len(allerr) else np.nan,
-            "median_error_x100": float(100 * np.median(allerr)) if len(allerr) else np.nan,
-            "auc": auc(allerr) if len(allerr) else np.nan,
-            "flip_mean_x100": float(np.average(flips, weights=counts)) if ok and None not in flips else np.nan,
-            "ci95": bootstrap_ci(means, counts) if sampled and len(ok) > 1 else None,
-            "s_per_pair": float(np.mean([r["timings"]["total_s"] for r in ok])) if ok else np.nan,
-            "preprocess_s": float(np.mean([r["timings"]["preprocess_s"] for r in ok])) if ok else np.nan,
-            "match_s": float(np.mean([r["timings"]["match_s"] for r in ok])) if ok else np.nan,
-            "peak_rss_mb": float(np.max([r["peak_rss_mb"] for r in ok])) if ok else np.nan,
-            "orientation": _mean_diagnostic(ok, "orientation"), "distortion": _mean_diagnostic(ok, "distortion"),
-            "geodesic": spec.get("geodesic", "heat"), "align": spec["config"].get("align", "n/a"),
-        })
-    return pd.DataFrame.from_records(records)
+            run, total = run.only(ref[col]), len(ref[col])
+        else:
+            total = total_pairs(run.spec["dataset"], run.spec.get("split", "test"))
+        if run.rows:
+            summarised.append((run, summarise_run(run, total)))
+    return summarised
 
 
-def _mean_diagnostic(rows: list[dict], name: str) -> float:
-    """Mean of a ground-truth-free diagnostic over the rows that carry it (NaN when none does)."""
-    vals = [r["diagnostics"][name] for r in rows if r.get("diagnostics", {}).get(name) is not None]
-    return float(np.nanmean(vals)) if vals else np.nan
+# Report columns of the summary's figures (the names the tables and their JSON have always used).
+SUMMARY_COLUMNS = {"pairs_ok": "pairs", "pairs_total": "pairs_total", "pairs_failed": "failed",
+                   "mean_error_x100": "mean_error_x100", "median_error_x100": "median_error_x100", "auc": "auc",
+                   "mean_error_flip_x100": "flip_mean_x100", "ci95": "ci95", "seconds_per_pair": "s_per_pair",
+                   "preprocess_s_per_pair": "preprocess_s", "match_s_per_pair": "match_s",
+                   "peak_rss_mb": "peak_rss_mb", "orientation": "orientation", "distortion": "distortion"}
+
+
+def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
+    """One row per stored run: its summary over every pair stored for it (see `summarised_runs`)."""
+    records = []
+    for run, summary in summarised_runs(out, pairs_of):
+        record = {"dataset": run_dataset_label(run.spec), "method": run_label(run.spec),
+                  "kind": measured_kind(run.spec), "run": run.rdir.name, "path": str(run.rdir)}
+        for key, column in SUMMARY_COLUMNS.items():
+            value = summary[key]
+            record[column] = np.nan if value is None and key not in ("ci95", "pairs_total") else value
+        record.update({"geodesic": run.spec.get("geodesic", "heat"), "align": run.spec["config"].get("align", "n/a")})
+        records.append(record)
+    runs = pd.DataFrame.from_records(records)
+    if len(runs):
+        runs["pairs_total"] = runs["pairs_total"].astype("Int64")  # 190, not 190.0, beside unknown totals
+    return runs
 
 
 def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
@@ -138,7 +145,7 @@ def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
 
 
 def coverage_cell(mean: float, pairs: int, total: int | None) -> str:
-    """A leaderboard cell; a run over part of the split says how many pairs it covers."""
+    """A leaderboard cell; a run over part of the split says how many pairs it covers (when that is known)."""
     partial = total is not None and not pd.isna(total) and pairs < total
     return _fmt(float(mean)) + (f" ({pairs}/{int(total)} pairs)" if partial else "")
 
@@ -188,7 +195,7 @@ def details(runs: pd.DataFrame) -> pd.DataFrame:
     if not len(runs):
         return runs
     d = runs.copy()
-    d["pairs"] = [f"{p}/{t}" if t else f"{p}" for p, t in zip(d["pairs"], d["pairs_total"])]
+    d["pairs"] = [f"{p}" if pd.isna(t) else f"{p}/{t}" for p, t in zip(d["pairs"], d["pairs_total"])]
     return d[DETAIL_COLUMNS].sort_values(["dataset", "mean_error_x100"]).reset_index(drop=True)
 
 

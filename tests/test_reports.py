@@ -96,8 +96,10 @@ def test_pairs_of_compares_runs_on_the_same_pairs(tmp_path):
 def test_plot_pairs_of_draws_every_curve_over_the_same_pairs(tmp_path):
     """`plot --pairs-of`: each curve holds the errors of exactly the pairs the named run finished."""
     import numpy as np
+    import pytest
 
     from eval import store
+    from eval.metrics import PRINCETON_T, curve
     from reports.plots import stored_curves
 
     full = plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path)
@@ -106,10 +108,53 @@ def test_plot_pairs_of_draws_every_curve_over_the_same_pairs(tmp_path):
     for pid in ids[1:]:
         execute(plan_run("synthetic", "wks", pair=pid.replace("__", ","), out=tmp_path), progress=False)
     execute(plan_run("synthetic", "hks", pair=ids[2].replace("__", ","), out=tmp_path), progress=False)
-    curves = {label: (errs, n) for label, errs, n in stored_curves(tmp_path, pairs_of="wks")["synthetic"]}
+    curves = dict(stored_curves(tmp_path, pairs_of="wks")["synthetic"])
     assert set(curves) == {"nn-xyz", "wks"}  # hks has one of wks's two pairs: left out
-    assert curves["nn-xyz"][1] == 2 and curves["wks"][1] == 2
-    on_ref = np.concatenate([store.load_arrays(full.rdir, pid)["errors"] for pid in ids[1:]])
-    assert np.array_equal(np.sort(curves["nn-xyz"][0]), np.sort(on_ref))
-    assert sorted(n for _, _, n in stored_curves(tmp_path)["synthetic"]) == [1, 2, 3]
+    assert curves["nn-xyz"]["pairs_ok"] == 2 and curves["wks"]["pairs_ok"] == 2
+    on_ref = np.concatenate([store.load_arrays(full.rdir, pid)["errors"] for pid in ids[1:]]).astype(np.float64)
+    assert curves["nn-xyz"]["curve_025"] == curve(on_ref, PRINCETON_T).tolist()
+    assert curves["nn-xyz"]["mean_error_x100"] == pytest.approx(100 * on_ref.mean(), rel=1e-12)
+    assert sorted(s["pairs_ok"] for _, s in stored_curves(tmp_path)["synthetic"]) == [1, 2, 3]
     assert stored_curves(tmp_path, pairs_of="snk") == {}
+
+
+def test_run_report_and_plot_show_one_summary(tmp_path):
+    """What `run` prints, the report's runs and the curves' figures come from one summary of the rows."""
+    import pytest
+
+    from reports.plots import stored_curves
+
+    printed = execute(plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path), progress=False)
+    (reported,) = json.loads(render(tmp_path, "json"))["runs"]
+    ((_, plotted),) = stored_curves(tmp_path)["synthetic"]
+    assert printed["ci95"] is not None  # 3 of 15 pairs: a sample
+    for ours, theirs in (("mean_error_x100", "mean_error_x100"), ("median_error_x100", "median_error_x100"),
+                         ("auc", "auc"), ("ci95", "ci95"), ("pairs_ok", "pairs"), ("pairs_total", "pairs_total"),
+                         ("seconds_per_pair", "s_per_pair")):
+        assert printed[ours] == plotted[ours], ours
+        assert reported[theirs] == pytest.approx(printed[ours], rel=1e-9), ours  # JSON keeps 10 digits
+
+
+def test_pair_coverage_is_a_count_of_a_known_total(tiny_dataset, tmp_path, monkeypatch):
+    """'2/15' for a run over part of a split (not 2/15.0), the bare count where the total is unknown
+    (its dataset is not under the current data root), never 3/nan."""
+    execute(plan_run("tiny", "nn-xyz", out=tmp_path), progress=False)
+    execute(plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path), progress=False)
+    monkeypatch.delenv("SNK_BENCH_DATA")
+    md = render(tmp_path, "md", with_quoted=False)
+    detail = {line.split(" | ")[0].strip("| "): line.split(" | ")[3] for line in md.split("## Measured runs")[1].splitlines()
+              if line.startswith("| TINY") or line.startswith("| synthetic")}
+    assert detail == {"TINY": "3", "synthetic": "2/15"}
+    assert "(2/15 pairs)" in md and "(3/" not in md
+    runs = {r["dataset"]: r for r in json.loads(render(tmp_path, "json"))["runs"]}
+    assert runs["TINY"]["pairs_total"] is None and runs["synthetic"]["pairs_total"] == 15
+
+
+def test_labels_leave_out_the_prior_the_harness_resolved(tmp_path):
+    """`snk` on upright data resolves align_prior=protocol to upright: still labelled `snk` (README's
+    `--pairs-of snk`); a prior set against the protocol is shown."""
+    from reports.tables import run_label
+
+    assert run_label(plan_run("synthetic", "snk", out=tmp_path).spec) == "snk"
+    assert run_label(plan_run("synthetic", "snk", {"align_prior": "none"}, out=tmp_path).spec) == "snk[align_prior=none]"
+    assert run_label(plan_run("synthetic", "nn-xyz", {"align": "auto"}, out=tmp_path).spec) == "nn-xyz[align=auto]"
