@@ -29,7 +29,7 @@ def score(entry, root, pair, shape1, p2p_21, truth) -> float:
 
 def main() -> None:
     from eval import datasets as ds
-    from eval.align import align_source, resolve_prior
+    from eval.align import align_source, resolve_prior, rigid_rotation, rotation_angle
     from eval.matchers import parse_value, resolve_config
     from protocols import get_protocol
     from snk.matcher import fit_copies, output_map
@@ -72,10 +72,16 @@ def main() -> None:
                 snap = res["fit"]["snapshots"].get(at, res["fit"])  # a fit stopped early: its final best
                 p2p_21, _ = output_map(s1a, s2a, res["c1"], res["c2"], snap["X3"], snap["C12"], cfg)
                 errors[at] = score(entry, root, p, s1, p2p_21, truth)
+            # how far a rigid fit on the final map lands from the oracle (would a second pass fix the pose?)
+            R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
+            R_used = rigid_rotation(s2.verts_unit, s2a.verts_unit) if s1a is s1 else None
+            R_refit = rigid_rotation(s2.verts_unit, s1.verts_unit[p2p_21])
             info = res["fit"]["info"]
             row = {"dataset": entry["name"], "pair": p.id, "seed": seed, "sets": sets, "align": align_label,
                    "errors": errors, "iterations": info["iterations"], "best_iteration": info["best_iteration"],
-                   "fit_s": fit_s, "s_per_it": info["seconds_per_iteration"],
+                   "fit_s": fit_s, "s_per_it": info["seconds_per_iteration"], "best_loss": info["best_loss"],
+                   "pose_degrees_from_oracle": None if R_used is None else rotation_angle(R_used.T @ R_oracle),
+                   "refit_degrees_from_oracle": rotation_angle(R_refit.T @ R_oracle),
                    "align_choice": align_info.get("align_choice")}
             with out.open("a") as fh:
                 fh.write(json.dumps(row) + "\n")

@@ -1,0 +1,57 @@
+"""The same configuration gives the same number: an SNK fit does not depend on how many threads the
+process has, and a run's rows do not depend on --jobs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+CHILD = r"""
+import json, sys, torch
+torch.set_num_threads(int(sys.argv[1]))
+from eval.shapes import Shape
+from eval.synthetic import make_shape
+from eval.matchers import resolve_config
+from snk.matcher import coarse_copy, pair_arrays
+from snk.optimize import fit_pair
+cfg = resolve_config("snk", {"iterations": 12, "coarse_verts": 300})
+s1, s2 = (coarse_copy(Shape(n, *make_shape(n)[:2]), 300) for n in ("blob_00", "blob_02"))
+fit = fit_pair(pair_arrays(s1, cfg), pair_arrays(s2, cfg), cfg, progress=False)
+print(json.dumps({"threads_after": torch.get_num_threads(), "curve": fit["info"]["loss_curve"]["total"],
+                  "x3": float(abs(fit["X3"]).sum())}))
+"""
+
+
+def _fit_in_child(threads: int) -> dict:
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    out = subprocess.run([sys.executable, "-c", CHILD, str(threads)], capture_output=True, text=True, env=env,
+                         check=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_fit_is_the_same_on_one_and_on_two_threads():
+    one, two = _fit_in_child(1), _fit_in_child(2)
+    assert two["threads_after"] == 2  # the fit ran on its own thread count and gave the process's back
+    assert len(one["curve"]) == len(two["curve"]) == 12
+    assert np.allclose(one["curve"], two["curve"], rtol=1e-6, atol=0)
+    assert abs(one["x3"] - two["x3"]) <= 1e-6 * abs(one["x3"])
+
+
+def test_rows_do_not_depend_on_jobs(tmp_path):
+    from eval.runner import execute, plan_run
+
+    sets = {"iterations": 8, "coarse_verts": 300}
+    means = []
+    for jobs in (1, 2):
+        plan = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / f"jobs{jobs}")
+        execute(plan, jobs=jobs, progress=False)
+        from eval import store
+
+        means.append({r["pair_id"]: r["mean_error_x100"] for r in store.load_rows(plan.rdir)})
+    assert means[0].keys() == means[1].keys() and len(means[0]) == 2
+    for pid in means[0]:
+        assert abs(means[0][pid] - means[1][pid]) <= 1e-6 * means[0][pid]
