@@ -23,7 +23,7 @@ from .optimize import fit_pair
 
 # Every choice of method.md as an option; the defaults are the paper's (method.md picks where it is silent).
 SNK_DEFAULTS = {
-    "iterations": 1000, "patience": 100, "lr": 1e-3, "seed": 0,
+    "iterations": 1000, "patience": 100, "lr": 1e-3, "seed": 0, "restarts": 1,
     "width": 128, "blocks": 4, "feat_dim": 128, "latent_dim": 512, "decoder_width": 128, "decoder_feat": 512,
     "k": 30, "k_eig": 128, "lambda": 1e-3, "mask": "laplacian", "resolvent_gamma": 0.5,
     "tau": 0.07, "similarity": "cosine", "reduction": "sum",
@@ -123,13 +123,27 @@ def output_map(shape1, shape2, c1, c2, X3c: np.ndarray, C12c: np.ndarray, cfg: d
 
 
 def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = (), ctx=None) -> dict:
-    """The SNK fit on the (decimated) copies: {"c1", "c2", "fit", "geometry_s"}."""
+    """The SNK fit on the (decimated) copies: {"c1", "c2", "fit", "geometry_s"}.
+
+    With `restarts` = N > 1 the fit runs N times, with seeds seed, seed + 1, ..., and the one with the
+    lowest loss of its own (no ground truth) is kept; the losses of all of them are recorded.
+    """
     t0 = time.perf_counter()
     c1, c2 = coarse_copy(shape1, cfg.get("coarse_verts", 0)), coarse_copy(shape2, cfg.get("coarse_verts", 0))
     a1, a2 = pair_arrays(c1, cfg), pair_arrays(c2, cfg)
     geometry_s = time.perf_counter() - t0
-    fit = fit_pair(a1, a2, cfg, checkpoint=ctx.scratch_file("snk-checkpoint.pt") if ctx else None,
-                   progress=None if ctx is None else not ctx.quiet, snapshots=snapshots)
+    fits = []
+    for r in range(max(1, int(cfg.get("restarts", 1)))):
+        name = "snk-checkpoint.pt" if r == 0 else f"snk-checkpoint-{r}.pt"
+        fits.append(fit_pair(a1, a2, {**cfg, "seed": int(cfg["seed"]) + r},
+                             checkpoint=ctx.scratch_file(name) if ctx else None,
+                             progress=None if ctx is None else not ctx.quiet, snapshots=snapshots))
+    best = min(range(len(fits)), key=lambda i: fits[i]["info"]["best_loss"])
+    fit = fits[best]
+    if len(fits) > 1:
+        fit["info"] = {**fit["info"], "restart_losses": [f["info"]["best_loss"] for f in fits], "restart_kept": best,
+                       "loop_s": sum(f["info"]["loop_s"] for f in fits),
+                       "iterations_all": [f["info"]["iterations"] for f in fits]}
     return {"c1": c1, "c2": c2, "fit": fit, "geometry_s": geometry_s}
 
 

@@ -155,3 +155,20 @@ def test_primo_weights_of_a_sliver_are_capped():
     v[f0[2]] = 0.5 * (v[f0[0]] + v[f0[1]]) + 1e-9 * (v[f0[2]] - v[f0[0]])  # squash face 0 to a sliver
     w = interior_edges(v, faces)["weight"]
     assert np.isfinite(w).all() and w.max() <= 100 * np.median(w) + 1e-9
+
+
+def test_restarts_keep_the_fit_with_the_lowest_loss_of_its_own():
+    from eval.matchers import resolve_config
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+    from snk.matcher import fit_copies
+
+    s1, s2 = (Shape(n, *make_shape(n)[:2]) for n in ("blob_00", "blob_02"))
+    cfg = resolve_config("snk", {"iterations": 6, "coarse_verts": 300, "restarts": 3})
+    res = fit_copies(s1, s2, cfg)
+    losses = res["fit"]["info"]["restart_losses"]
+    assert len(losses) == 3 and len(set(losses)) == 3  # three seeds, three different fits
+    assert res["fit"]["info"]["restart_kept"] == int(np.argmin(losses))
+    assert res["fit"]["info"]["best_loss"] == min(losses)
+    single = fit_copies(s1, s2, {**cfg, "restarts": 1, "seed": cfg["seed"] + int(np.argmin(losses))})
+    assert np.array_equal(single["fit"]["X3"], res["fit"]["X3"])  # the kept fit is that seed's own fit
