@@ -7,8 +7,8 @@ jobs=${2:-2}
 snk-bench prepare shrec19 >/dev/null  # the rebuilt SHREC'19 copy (seconds; rewritten each time)
 for dataset in faust scape smal shrec19; do
   for method in nn-xyz wks hks zoomout; do
-    snk-bench run --dataset "$dataset" --method "$method" --jobs "$jobs" --out "$out" --no-plot --retry-failed --json | tail -n 1
+    snk-bench run --dataset "$dataset" --method "$method" --jobs "$jobs" --results "$out" --no-plot --retry-failed --json | tail -n 1
   done
 done
-snk-bench report --results "$out" --out "$out/leaderboard.md"
-snk-bench plot --out "$out"
+snk-bench report --results "$out" --output "$out/leaderboard.md"
+snk-bench plot --results "$out"

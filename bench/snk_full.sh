@@ -20,10 +20,10 @@ DATASETS=${DATASETS:-"faust smal shrec19 scape"}
 snk-bench prepare shrec19 >/dev/null || exit 1  # the rebuilt SHREC'19 copy (seconds)
 if [ -n "$FIRST" ]; then
     for D in $DATASETS; do
-        LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --out "$OUT" --pairs "$FIRST" \
+        LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --results "$OUT" --pairs "$FIRST" \
             --retry-failed --no-plot "$@" || exit 1
     done
 fi
 for D in $DATASETS; do
-    LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --out "$OUT" --retry-failed "$@" || exit 1
+    LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --results "$OUT" --retry-failed "$@" || exit 1
 done

@@ -38,7 +38,7 @@ def run(method: str, args, out: str, sets: list[str], cache: str, pairs: list | 
     rows = []
     for i, pair in enumerate(pairs or args.pair or [None]):
         cmd = [sys.executable, "-m", "eval.cli", "run", "-d", args.dataset, "-m", method, "--split", args.split,
-               "--out", out, "--no-plot"]
+               "--results", out, "--no-plot"]
         cmd += ["--pair", pair] if pair else (["--pairs", str(args.pairs)] if args.pairs else [])
         cmd += [a for s in sets for a in ("--set", s)]
         env = {**os.environ, "SNK_BENCH_CACHE": f"{cache}-{i}", "SNK_BENCH_QUIET": "1"}

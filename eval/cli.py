@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from pathlib import Path
@@ -14,8 +15,29 @@ from .shapes import GEODESIC_SOLVERS
 
 DATA_ROOT = click.option("--data-root", type=click.Path(file_okay=False), default=None,
                          help="Benchmark data root (default: $SNK_BENCH_DATA).")
-OUT = click.option("--out", type=click.Path(file_okay=False), default=None,
-                   help="Results folder (default: $SNK_BENCH_RESULTS or ./snk-results).")
+RESULTS = click.option("--results", type=click.Path(file_okay=False), default=None,
+                       help="Results folder (default: $SNK_BENCH_RESULTS or ./snk-results).")
+
+
+def renamed(old: str, new: str, **kwargs):
+    """Accept the former spelling `old` of the option `new` for now: hidden from --help, it passes its
+    value on as `new` and prints a one-line note that it is deprecated."""
+    name, old_name = new.lstrip("-").replace("-", "_"), "old_" + old.lstrip("-").replace("-", "_")
+
+    def decorate(fn):
+        @functools.wraps(fn)
+        def command(*args, **params):
+            value = params.pop(old_name)
+            if value is not None:
+                click.echo(f"note: {old} is deprecated here; use {new}", err=True)
+                if params.get(name) not in (None, value):
+                    raise click.UsageError(f"{old} and {new} name different paths; give {new} only")
+                params[name] = value
+            return fn(*args, **params)
+
+        return click.option(old, old_name, hidden=True, default=None, **kwargs)(command)
+
+    return decorate
 
 
 def parse_sets(values: tuple[str, ...]) -> dict:
@@ -71,9 +93,10 @@ def main():
 @click.option("--scheduler", default=None, help="Dask scheduler address for --backend dask, e.g. tcp://host:8786.")
 @click.option("--workers", type=int, default=2, show_default=True, help="LocalCluster workers for --backend dask-local.")
 @DATA_ROOT
-@OUT
+@RESULTS
+@renamed("--out", "--results", type=click.Path(file_okay=False))
 def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
-        timeout_per_pair, max_memory, backend, scheduler, workers, data_root, out):
+        timeout_per_pair, max_memory, backend, scheduler, workers, data_root, results):
     """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
     from reports.plots import plot_curves
     from reports.tables import run_label
@@ -84,7 +107,7 @@ def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, ret
     options = RunOptions(jobs=jobs, retry_failed=retry_failed, timeout_s=timeout_per_pair, max_mem_mb=max_memory,
                          backend=backend, scheduler=scheduler, workers=workers)
     try:
-        plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, out, data_root, geodesic, split, sample,
+        plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, results, data_root, geodesic, split, sample,
                         options)
     except (DataError, KeyError) as exc:
         raise click.ClickException(str(exc).strip('"'))
@@ -94,7 +117,7 @@ def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, ret
     summary["label"] = run_label(plan.spec)
     _print_summary(summary)
     if not no_plot and summary["pairs_ok"]:
-        paths = plot_curves(results_root(out), results_root(out) / "plots", [plan.entry["name"]])
+        paths = plot_curves(results_root(results), results_root(results) / "plots", [plan.entry["name"]])
         click.echo(f"curves: {', '.join(str(p) for p in paths if p.suffix == '.png')}")
     if as_json:
         keys = ("dataset", "rebuilt", "method", "label", "run", "align", "geodesic", "pairs_selected", "pairs_total",
@@ -152,10 +175,10 @@ def methods():
 
 @main.command()
 @click.option("--format", "fmt", type=click.Choice(["md", "tex", "csv", "json", "html"]), default="md", show_default=True)
-@click.option("--out", "-o", "output", type=click.Path(), default=None,
+@click.option("--output", "-o", type=click.Path(), default=None,
               help="Where to write: a file (md, tex, csv, json; default stdout) or a folder (html; default ./snk-report).")
-@click.option("--results", type=click.Path(file_okay=False), default=None,
-              help="Results folder to read (default: $SNK_BENCH_RESULTS or ./snk-results).")
+@renamed("--out", "--output", type=click.Path())
+@RESULTS
 @click.option("--no-quoted", is_flag=True, help="Leave out the papers' quoted numbers.")
 @click.option("--no-gallery", is_flag=True, help="html: leave out the pictures of best, median and worst pairs.")
 @click.option("--pairs-of", default=None, metavar="LABEL",
@@ -190,19 +213,22 @@ def report(fmt, output, results, no_quoted, no_gallery, pairs_of, data_root):
 
 @main.command()
 @click.option("--dataset", "-d", "dsets", multiple=True, help="Only these datasets (default: all stored).")
-@click.option("--dest", type=click.Path(file_okay=False), default=None, help="Folder for the figures (default: <out>/plots).")
+@click.option("--output", "-o", type=click.Path(file_okay=False), default=None,
+              help="Folder for the figures (default: RESULTS/plots).")
+@renamed("--dest", "--output", type=click.Path(file_okay=False))
 @click.option("--t-max", type=float, default=0.25, show_default=True, help="Right end of the error axis.")
 @click.option("--pairs-of", default=None, metavar="LABEL",
               help="Every curve over only the pairs the run LABEL (e.g. snk) has finished, as report --pairs-of.")
-@OUT
-def plot(dsets, dest, t_max, pairs_of, out):
+@RESULTS
+@renamed("--out", "--results", type=click.Path(file_okay=False))
+def plot(dsets, output, t_max, pairs_of, results):
     """Cumulative error curves (PNG and PDF), one figure per dataset with every stored run on it."""
     from reports.plots import plot_curves
 
     from .store import results_root
 
-    root = results_root(out)
-    paths = plot_curves(root, Path(dest) if dest else root / "plots", list(dsets) or None, t_max, pairs_of)
+    root = results_root(results)
+    paths = plot_curves(root, Path(output) if output else root / "plots", list(dsets) or None, t_max, pairs_of)
     if not paths:
         raise click.ClickException(f"no stored results under {root}"
                                    + (f" for a run labelled {pairs_of!r}" if pairs_of else ""))
@@ -215,16 +241,17 @@ def plot(dsets, dest, t_max, pairs_of, out):
 @click.option("--method", "-m", required=True)
 @click.option("--pair", required=True, help="A,B as the protocol lists it (stored by an earlier run).")
 @click.option("--output", "-o", type=click.Path(dir_okay=False), default=None,
-              help="PNG to write (default: <out>/pictures/<dataset>_<method>_<A>_<B>.png).")
+              help="PNG to write (default: RESULTS/pictures/<dataset>_<method>_<A>_<B>.png).")
 @DATA_ROOT
-@OUT
-def show(dataset, method, pair, output, data_root, out):
+@RESULTS
+@renamed("--out", "--results", type=click.Path(file_okay=False))
+def show(dataset, method, pair, output, data_root, results):
     """Picture of a stored map: colour transfer, per-point error, and SNK's deformed source."""
     from reports.pictures import render_pair
 
     from .store import results_root
 
-    root = results_root(out)
+    root = results_root(results)
     dest = Path(output) if output else root / "pictures" / f"{dataset}_{method}_{pair.replace(',', '_')}.png"
     try:
         path = render_pair(root, dataset, method, pair, dest, data_root)
@@ -235,12 +262,13 @@ def show(dataset, method, pair, output, data_root, out):
 
 @main.command()
 @click.argument("dataset", type=click.Choice(["shrec19"], case_sensitive=False))
-@click.option("--dest", type=click.Path(file_okay=False), default=None,
+@click.option("--output", "-o", type=click.Path(file_okay=False), default=None,
               help="Output folder (default: $SNK_BENCH_PREPARED/SHREC19_r_rebuilt, $SNK_BENCH_PREPARED defaulting to <cache>/prepared).")
+@renamed("--dest", "--output", type=click.Path(file_okay=False))
 @click.option("--target-verts", type=int, default=5000, show_default=True)
 @click.option("--jobs", "-j", type=int, default=1, show_default=True)
 @DATA_ROOT
-def prepare(dataset, dest, target_verts, jobs, data_root):
+def prepare(dataset, output, target_verts, jobs, data_root):
     """Rebuild a remeshed copy of SHREC'19 (about 5k vertices a shape) with its ground truth carried over."""
     from .shrec import prepare_shrec19
 
@@ -248,7 +276,7 @@ def prepare(dataset, dest, target_verts, jobs, data_root):
     if root is None:
         raise click.ClickException("no data root: pass --data-root or set SNK_BENCH_DATA")
     try:
-        path = prepare_shrec19(root, Path(dest) if dest else None, target_verts, jobs)
+        path = prepare_shrec19(root, Path(output) if output else None, target_verts, jobs)
     except DataError as exc:
         raise click.ClickException(str(exc))
     click.echo(f"wrote {path}")

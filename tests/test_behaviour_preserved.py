@@ -19,7 +19,7 @@ EXPECTED = Path(__file__).parent / "expected" / "behaviour.json"
 ROW_FIELDS = ("n1", "n2", "n_points", "mean_error_x100", "median_error_x100", "auc", "mean_error_flip_x100", "align")
 # Columns of the report that are measured, not computed from the maps: left out of the comparison.
 TIMING_COLUMNS = ("s_per_pair", "preprocess_s", "match_s", "peak_rss_mb")
-RESULTS_FLAG = "--out"
+RESULTS_FLAG = "--results"
 
 
 def run_cli(args: list[str]) -> None:

@@ -42,11 +42,11 @@ def test_plugin_method_runs_in_worker_processes_and_matches_the_builtin(plugin, 
     the run names; it computes what nn-xyz computes."""
     out = str(tmp_path / "res")
     monkeypatch.delenv(matchers.PLUGINS_ENV, raising=False)
-    ref = _summary(["run", "-m", "nn-xyz", "--pairs", "4", "--jobs", "2", "--out", out])
+    ref = _summary(["run", "-m", "nn-xyz", "--pairs", "4", "--jobs", "2", "--results", out])
     monkeypatch.setenv(matchers.PLUGINS_ENV, str(plugin))
-    mine = _summary(["run", "-m", "my-nn", "--pairs", "4", "--jobs", "2", "--out", out])
+    mine = _summary(["run", "-m", "my-nn", "--pairs", "4", "--jobs", "2", "--results", out])
     assert mine["pairs_ok"] == 4 and mine["mean_error_x100"] == pytest.approx(ref["mean_error_x100"], abs=1e-6)
-    shifted = _summary(["run", "-m", "my-nn", "--pairs", "4", "--set", "shift=0.3", "--out", out])
+    shifted = _summary(["run", "-m", "my-nn", "--pairs", "4", "--set", "shift=0.3", "--results", out])
     assert shifted["mean_error_x100"] > ref["mean_error_x100"] + 1.0  # its options reach it
     listing = CliRunner().invoke(main, ["methods"]).output
     assert "my-nn: test plugin" in listing
@@ -64,7 +64,7 @@ def test_plugin_errors_name_the_entry(tmp_path, monkeypatch):
     monkeypatch.setenv(matchers.PLUGINS_ENV, "no_such_module_here")
     with pytest.raises(matchers.PluginError, match="no_such_module_here"):
         matchers.available()
-    result = CliRunner().invoke(main, ["run", "--pairs", "1", "--out", str(tmp_path / "res")])
+    result = CliRunner().invoke(main, ["run", "--pairs", "1", "--results", str(tmp_path / "res")])
     assert result.exit_code == 1 and "Error: SNK_BENCH_MATCHERS" in result.output and "no_such_module_here" in result.output
 
 

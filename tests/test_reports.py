@@ -51,13 +51,13 @@ def test_show_renders_a_stored_pair(tmp_path):
     execute(plan_run("synthetic", "nn-xyz", pair="blob_00,blob_03", out=tmp_path), progress=False)
     dest = tmp_path / "pic.png"
     res = CliRunner().invoke(main, ["show", "-d", "synthetic", "-m", "nn-xyz", "--pair", "blob_00,blob_03",
-                                    "--out", str(tmp_path), "-o", str(dest)])
+                                    "--results", str(tmp_path), "-o", str(dest)])
     assert res.exit_code == 0, res.output
     img = mpimg.imread(dest)
     assert img.shape[1] > 2 * img.shape[0]  # three panels side by side
     assert img[..., :3].std() > 0.05  # not a blank canvas
     missing = CliRunner().invoke(main, ["show", "-d", "synthetic", "-m", "nn-xyz", "--pair", "blob_01,blob_02",
-                                        "--out", str(tmp_path)])
+                                        "--results", str(tmp_path)])
     assert missing.exit_code != 0 and "not stored" in missing.output
 
 

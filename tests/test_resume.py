@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(out: Path, env: dict) -> dict:
-    res = subprocess.run(CMD + ["--out", str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    res = subprocess.run(CMD + ["--results", str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -26,7 +26,7 @@ def run(out: Path, env: dict) -> dict:
 def test_sigkill_then_rerun_loses_nothing(tmp_path):
     env = {**os.environ, "SNK_BENCH_QUIET": "1"}
     out = tmp_path / "killed"
-    proc = subprocess.Popen(CMD + ["--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen(CMD + ["--results", str(out)], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
     rows = []
@@ -82,7 +82,7 @@ def test_two_runs_on_one_folder_lose_and_corrupt_nothing(tmp_path):
     once, every file reads back, and a rerun reports the table of a run made alone."""
     env = {**os.environ, "SNK_BENCH_QUIET": "1"}
     out = tmp_path / "shared"
-    procs = [subprocess.Popen(CMD + ["--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+    procs = [subprocess.Popen(CMD + ["--results", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for _ in range(2)]
     for p in procs:
         p.wait(timeout=600)

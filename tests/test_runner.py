@@ -75,7 +75,7 @@ def test_sample_first_takes_the_head_of_the_pair_list(tmp_path):
 
 def test_cli_run_json_is_last_line(tmp_path):
     result = CliRunner().invoke(main, ["run", "-d", "synthetic", "-m", "nn-xyz", "--pairs", "2", "--json",
-                                       "--out", str(tmp_path), "--no-plot"])
+                                       "--results", str(tmp_path), "--no-plot"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output.strip().splitlines()[-1])
     assert summary["pairs_ok"] == 2 and summary["pairs_failed"] == 0
@@ -85,15 +85,15 @@ def test_cli_run_json_is_last_line(tmp_path):
 
 
 def test_cli_one_pair_and_bad_set(tmp_path):
-    ok = CliRunner().invoke(main, ["run", "-m", "nn-xyz", "--pair", "blob_01,blob_00", "--out", str(tmp_path), "--no-plot"])
+    ok = CliRunner().invoke(main, ["run", "-m", "nn-xyz", "--pair", "blob_01,blob_00", "--results", str(tmp_path), "--no-plot"])
     assert ok.exit_code == 0 and "1/1" in ok.output
-    bad = CliRunner().invoke(main, ["run", "-m", "wks", "--set", "k", "--out", str(tmp_path)])
+    bad = CliRunner().invoke(main, ["run", "-m", "wks", "--set", "k", "--results", str(tmp_path)])
     assert bad.exit_code != 0 and "key=value" in bad.output
 
 
 def test_default_run_beats_the_sanity_floor(tmp_path):
     """`snk-bench run` with no arguments: the built-in set, the default method, the table and the curves."""
-    result = CliRunner().invoke(main, ["run", "--out", str(tmp_path), "--json"])
+    result = CliRunner().invoke(main, ["run", "--results", str(tmp_path), "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output.strip().splitlines()[-1])
     assert summary["dataset"] == "synthetic" and summary["pairs_ok"] == 15
