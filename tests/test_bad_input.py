@@ -1,8 +1,8 @@
 """Property-based bad input: every malformed file or degenerate mesh is either rejected with a DataError
 that names the file, or goes through the whole pipeline with finite numbers; never a bare traceback.
 
-`python -m pytest -q -s tests/test_bad_input.py -k census` prints how many cases of each kind ended
-which way (the README quotes it).
+`python -m pytest -q -s tests/test_bad_input.py -k census` prints how many cases of a fixed set of each
+kind ended which way; it runs its own cases, alone or with the rest.
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ from __future__ import annotations
 import collections
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -22,10 +21,11 @@ from eval.synthetic import make_shape
 from protocols import get_protocol
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-CENSUS: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+MUST_REJECT = ("nan", "inf", "isolated", "components")
+DEGENERATE = ("nan", "inf", "zero-area", "duplicate", "isolated", "non-manifold", "components")
 
 
-def through_pipeline(path, kind: str) -> str:
+def through_pipeline(path) -> str:
     """Load, decompose, measure geodesics; returns 'rejected' or 'accepted', and checks the contract."""
     try:
         verts, faces = read_mesh(path)
@@ -34,11 +34,9 @@ def through_pipeline(path, kind: str) -> str:
         src, rows = shape.geodesics(np.arange(min(5, shape.n)))
     except DataError as exc:
         assert str(path) in str(exc) or path.name in str(exc), f"error does not name the file: {exc}"
-        CENSUS[kind]["rejected with a DataError naming the file"] += 1
-        return "rejected"
+        return "rejected with a DataError naming the file"
     assert np.isfinite(evals).all() and np.isfinite(evecs).all() and np.isfinite(rows).all()
-    CENSUS[kind]["accepted, finite operators and geodesics"] += 1
-    return "accepted"
+    return "accepted, finite operators and geodesics"
 
 
 def base_mesh():
@@ -46,30 +44,23 @@ def base_mesh():
     return verts, faces
 
 
-@SETTINGS
-@given(st.binary(max_size=400), st.sampled_from([".off", ".obj", ".ply"]))
-def test_garbage_files(tmp_path, data, ext):
-    path = tmp_path / f"garbage{ext}"
+def garbage_file(folder, data: bytes, ext: str) -> str:
+    path = folder / f"garbage{ext}"
     path.write_bytes(data)
-    through_pipeline(path, f"random bytes as {ext}")
+    return through_pipeline(path)
 
 
-@SETTINGS
-@given(st.integers(min_value=1, max_value=95))
-def test_truncated_off(tmp_path, percent):
+def truncated_off(folder, percent: int) -> str:
     verts, faces = base_mesh()
-    full = tmp_path / "full.off"
+    full = folder / "full.off"
     write_off(full, verts, faces)
     text = full.read_text()
-    path = tmp_path / "truncated.off"
+    path = folder / "truncated.off"
     path.write_text(text[: len(text) * percent // 100])
-    through_pipeline(path, "truncated OFF")
+    return through_pipeline(path)
 
 
-@SETTINGS
-@given(st.sampled_from(["nan", "inf", "zero-area", "duplicate", "isolated", "non-manifold", "components"]),
-       st.integers(min_value=0, max_value=10**6))
-def test_degenerate_meshes(tmp_path, kind, seed):
+def degenerate_mesh(folder, kind: str, seed: int) -> str:
     rng = np.random.default_rng(seed)
     verts, faces = base_mesh()
     verts = verts.copy()
@@ -93,73 +84,124 @@ def test_degenerate_meshes(tmp_path, kind, seed):
     elif kind == "components":  # a second, disjoint copy
         faces = np.vstack([faces, faces + len(verts)])
         verts = np.vstack([verts, verts + 10])
-    path = tmp_path / f"{kind}.off"
+    path = folder / f"{kind}.off"
     write_off(path, verts, faces)
-    outcome = through_pipeline(path, f"degenerate mesh: {kind}")
-    if kind in ("nan", "inf", "isolated", "components"):
-        assert outcome == "rejected", kind
+    outcome = through_pipeline(path)
+    if kind in MUST_REJECT:
+        assert outcome.startswith("rejected"), kind
+    return outcome
 
 
-@SETTINGS
-@given(st.lists(st.integers(min_value=-5, max_value=1500), min_size=0, max_size=30), st.integers(5, 40))
-def test_vts_files(tmp_path, values, expected):
-    path = tmp_path / "shape.vts"
+def vts_file(folder, values: list[int], expected: int) -> str:
+    path = folder / "shape.vts"
     path.write_text("\n".join(map(str, values)))
     try:
         idx = read_index_file(path, n_verts=1200, expected_len=expected)
     except DataError as exc:
         assert "shape.vts" in str(exc)
-        CENSUS[".vts (random length and range)"]["rejected with a DataError naming the file"] += 1
-        return
+        return "rejected with a DataError naming the file"
     assert len(idx) == expected and idx.min() >= 0 and idx.max() < 1200
-    CENSUS[".vts (random length and range)"]["accepted, in range and of the template's length"] += 1
+    return "accepted, in range and of the template's length"
 
 
-@SETTINGS
-@given(st.integers(min_value=0, max_value=99))
-def test_truncated_mat(tmp_path, percent):
+def truncated_mat(folder, percent: int) -> str:
     import scipy.io
 
     verts, faces = base_mesh()
-    full = tmp_path / "full.mat"
+    full = folder / "full.mat"
     scipy.io.savemat(full, {"Shape_df": {"VERT": verts, "TRIV": faces + 1}, "smpl_matches": np.arange(1, 11)[:, None]})
     data = full.read_bytes()
-    path = tmp_path / "cut.mat"
+    path = folder / "cut.mat"
     path.write_bytes(data[: len(data) * percent // 100])
     try:
         read_shrec_mat(path)
     except DataError as exc:
         assert "cut.mat" in str(exc)
-        CENSUS["truncated SHREC'19 .mat"]["rejected with a DataError naming the file"] += 1
-        return
-    CENSUS["truncated SHREC'19 .mat"]["accepted"] += 1
+        return "rejected with a DataError naming the file"
+    return "accepted"
 
 
-def test_pair_list_naming_missing_shapes(tiny_dataset, tmp_path):
-    proto = next(p for p in (tiny_dataset.parent / "protocols").glob("*.toml"))
+def pair_list_naming_missing_shapes(root) -> str:
+    proto = next(p for p in (root.parent / "protocols").glob("*.toml"))
     proto.write_text(proto.read_text().replace('kind = "unordered"', 'kind = "list"\nfile = "pairs.txt"'))
-    (tiny_dataset / "TINY" / "pairs.txt").write_text("blob_00,blob_01\nblob_00,ghost\nblob_02,blob_01\n")
-    entry = get_protocol("tiny")
-    pairs, notes = ds.all_pairs(entry, tiny_dataset)
+    (root / "TINY" / "pairs.txt").write_text("blob_00,blob_01\nblob_00,ghost\nblob_02,blob_01\n")
+    pairs, notes = ds.all_pairs(get_protocol("tiny"), root)
     assert [(p.a, p.b) for p in pairs] == [("blob_00", "blob_01"), ("blob_02", "blob_01")]
     assert "ghost" in notes[0]
-    CENSUS["pair list naming a missing shape"]["skipped with a note naming the shape"] += 1
+    return "skipped with a note naming the shape"
+
+
+def nan_mesh_in_a_run(root, results, method: str) -> str:
+    verts, faces, _ = make_shape("blob_01")
+    verts[7] = np.nan
+    write_off(root / "TINY" / "off" / "blob_01.off", verts, faces)
+    summary = execute(plan_run("tiny", method, out=results), progress=False)
+    assert summary["pairs_failed"] == 2 and summary["pairs_ok"] == 1
+    return "its pairs stored as failed, the run went on"
+
+
+@SETTINGS
+@given(st.binary(max_size=400), st.sampled_from([".off", ".obj", ".ply"]))
+def test_garbage_files(tmp_path, data, ext):
+    garbage_file(tmp_path, data, ext)
+
+
+@SETTINGS
+@given(st.integers(min_value=1, max_value=95))
+def test_truncated_off(tmp_path, percent):
+    truncated_off(tmp_path, percent)
+
+
+@SETTINGS
+@given(st.sampled_from(DEGENERATE), st.integers(min_value=0, max_value=10**6))
+def test_degenerate_meshes(tmp_path, kind, seed):
+    degenerate_mesh(tmp_path, kind, seed)
+
+
+@SETTINGS
+@given(st.lists(st.integers(min_value=-5, max_value=1500), min_size=0, max_size=30), st.integers(5, 40))
+def test_vts_files(tmp_path, values, expected):
+    vts_file(tmp_path, values, expected)
+
+
+@SETTINGS
+@given(st.integers(min_value=0, max_value=99))
+def test_truncated_mat(tmp_path, percent):
+    truncated_mat(tmp_path, percent)
+
+
+def test_pair_list_naming_missing_shapes(tiny_dataset):
+    pair_list_naming_missing_shapes(tiny_dataset)
 
 
 def test_bad_mesh_in_a_run_is_a_failed_row(tiny_dataset, tmp_path):
-    verts, faces, _ = make_shape("blob_01")
-    verts[7] = np.nan
-    write_off(tiny_dataset / "TINY" / "off" / "blob_01.off", verts, faces)
-    summary = execute(plan_run("tiny", "wks", out=tmp_path), progress=False)
-    assert summary["pairs_failed"] == 2 and summary["pairs_ok"] == 1
-    CENSUS["NaN mesh inside a run"]["its pairs stored as failed, the run went on"] += 1
+    nan_mesh_in_a_run(tiny_dataset, tmp_path / "results", "wks")
 
 
-def test_census(capsys):
-    """Runs last in this file: prints the tally of outcomes over every case generated above."""
-    if not CENSUS:
-        pytest.skip("run the whole file to take the census")
-    lines = [f"{kind}: " + ", ".join(f"{n} {outcome}" for outcome, n in sorted(c.items())) for kind, c in sorted(CENSUS.items())]
+def test_census(tiny_dataset, tmp_path, capsys):
+    """A fixed set of cases of every kind above, on its own: how many ended which way (`-s` prints it),
+    each within the contract the property tests check."""
+    rng = np.random.default_rng(0)
+    census: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+    for i in range(12):
+        ext = (".off", ".obj", ".ply")[i % 3]
+        census[f"random bytes as {ext}"][garbage_file(tmp_path, rng.bytes(int(rng.integers(0, 400))), ext)] += 1
+    for percent in (1, 5, 10, 25, 40, 50, 60, 75, 90, 95):
+        census["truncated OFF"][truncated_off(tmp_path, percent)] += 1
+    for kind in DEGENERATE:
+        for seed in range(3):
+            census[f"degenerate mesh: {kind}"][degenerate_mesh(tmp_path, kind, seed)] += 1
+    for i in range(20):  # every other one of the template's length and in range
+        expected = int(rng.integers(5, 40))
+        values = (rng.integers(1, 1201, expected) if i % 2 else rng.integers(-5, 1500, int(rng.integers(0, 30)))).tolist()
+        census[".vts (random length and range)"][vts_file(tmp_path, values, expected)] += 1
+    for percent in range(0, 100, 10):
+        census["truncated SHREC'19 .mat"][truncated_mat(tmp_path, percent)] += 1
+    census["NaN mesh inside a run"][nan_mesh_in_a_run(tiny_dataset, tmp_path / "results", "nn-xyz")] += 1
+    census["pair list naming a missing shape"][pair_list_naming_missing_shapes(tiny_dataset)] += 1  # after the run
+    lines = [f"{kind}: " + ", ".join(f"{n} {outcome}" for outcome, n in sorted(c.items())) for kind, c in sorted(census.items())]
     with capsys.disabled():
         print("\nbad-input census:\n  " + "\n  ".join(lines))
-    assert sum(sum(c.values()) for c in CENSUS.values()) > 100
+    assert sum(sum(c.values()) for c in census.values()) == 12 + 10 + 3 * len(DEGENERATE) + 20 + 10 + 2
+    assert all(set(census[f"degenerate mesh: {k}"]) == {"rejected with a DataError naming the file"} for k in MUST_REJECT)
+    assert census[".vts (random length and range)"]["accepted, in range and of the template's length"] == 10
