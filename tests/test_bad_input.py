@@ -140,34 +140,25 @@ def nan_mesh_in_a_run(root, results, method: str) -> str:
     return "its pairs stored as failed, the run went on"
 
 
-@SETTINGS
-@given(st.binary(max_size=400), st.sampled_from([".off", ".obj", ".ply"]))
-def test_garbage_files(tmp_path, data, ext):
-    garbage_file(tmp_path, data, ext)
+def property_test(case, **strategies):
+    """A hypothesis test of `case(folder, **drawn)` over the given strategies, in a fresh tmp_path."""
+    @SETTINGS
+    @given(**strategies)
+    def test(tmp_path, **drawn):
+        case(tmp_path, **drawn)
+
+    test.__doc__ = f"{case.__name__} on drawn inputs: rejected with the file named, or finite throughout."
+    return test
 
 
-@SETTINGS
-@given(st.integers(min_value=1, max_value=95))
-def test_truncated_off(tmp_path, percent):
-    truncated_off(tmp_path, percent)
-
-
-@SETTINGS
-@given(st.sampled_from(DEGENERATE), st.integers(min_value=0, max_value=10**6))
-def test_degenerate_meshes(tmp_path, kind, seed):
-    degenerate_mesh(tmp_path, kind, seed)
-
-
-@SETTINGS
-@given(st.lists(st.integers(min_value=-5, max_value=1500), min_size=0, max_size=30), st.integers(5, 40))
-def test_vts_files(tmp_path, values, expected):
-    vts_file(tmp_path, values, expected)
-
-
-@SETTINGS
-@given(st.integers(min_value=0, max_value=99))
-def test_truncated_mat(tmp_path, percent):
-    truncated_mat(tmp_path, percent)
+test_garbage_files = property_test(garbage_file, data=st.binary(max_size=400),
+                                   ext=st.sampled_from([".off", ".obj", ".ply"]))
+test_truncated_off = property_test(truncated_off, percent=st.integers(min_value=1, max_value=95))
+test_degenerate_meshes = property_test(degenerate_mesh, kind=st.sampled_from(DEGENERATE),
+                                       seed=st.integers(min_value=0, max_value=10**6))
+test_vts_files = property_test(vts_file, values=st.lists(st.integers(min_value=-5, max_value=1500), max_size=30),
+                               expected=st.integers(5, 40))
+test_truncated_mat = property_test(truncated_mat, percent=st.integers(min_value=0, max_value=99))
 
 
 def test_pair_list_naming_missing_shapes(tiny_dataset):
