@@ -25,10 +25,13 @@ ALIGN_MODES = ("none", "oracle", "wks", "auto")
 WKS_MODES = ("wks", "auto")  # the modes that run the `wks` matcher (a helper of the run)
 ALIGN_PRIORS = ("protocol", "upright", "none")
 UPRIGHT_MARGIN = 0.9  # chosen on FAUST_r and SCAPE_r training pairs (bench/align_check.py, docs/experiments.md)
+UPRIGHT_ANGLE = 45.0
 # Stored in a run's key, so that rows of an earlier rule under the same mode name are never mixed in.
 ALIGN_RULES = {"auto": "pose hypotheses (none, fit, trimmed fit, raw-wks fit, three 180-degree turns of the fit) scored "
                        "by rms residual through the mirror-checked wks map after ZoomOut 30->60; no prior: lowest, in "
-                       f"the target's canonical frame; upright: the stored pose unless a score < {UPRIGHT_MARGIN:g} x its own"}
+                       f"the target's canonical frame; upright: the stored pose unless a score < {UPRIGHT_MARGIN:g} x its "
+                       f"own, a winner over {UPRIGHT_ANGLE:g} degrees away contested against it by the matcher's objective"}
+POSE_CONTESTS = ("far", "turns", "off")  # which hypotheses the matcher's own objective settles (see choose_pose)
 
 
 def rigid_rotation(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -83,13 +86,24 @@ def pose_hypotheses(x1: np.ndarray, x2: np.ndarray, p2p_direct: np.ndarray, p2p_
     return cands
 
 
-def choose_pose(scores: dict, upright: bool) -> str:
-    """The lowest-scoring hypothesis; under the upright prior the stored pose is kept unless the best
-    hypothesis scores below UPRIGHT_MARGIN times the stored pose's score."""
+def choose_pose(scores: dict, upright: bool, angles: dict | None = None, contest: str = "far") -> tuple[str, list[str]]:
+    """(choice, contest). Without a prior: the lowest-scoring hypothesis. Under the upright prior the
+    stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN times the stored pose's
+    score. The contest lists hypotheses that a matcher reporting an objective of its own weighs against
+    each other (the harness runs it from each; eval.evaluate): with `far`, an upright winner turned more
+    than UPRIGHT_ANGLE degrees from the stored pose (`angles`) against the stored pose; with `turns`, in
+    addition, a winner without a prior against the fit's half-turn about the target's long axis (the
+    left-right and front-back swap that a turned map gives); `off`: none."""
+    if contest not in POSE_CONTESTS:
+        raise ValueError(f"unknown pose_contest {contest!r}; choose from {', '.join(POSE_CONTESTS)}")
     best = min(scores, key=scores.get)
-    if upright and best != "none" and scores[best] >= UPRIGHT_MARGIN * scores["none"]:
-        return "none"
-    return best
+    if not upright:
+        rival = "fit-turn0" if best != "fit-turn0" else "fit"
+        return best, ([best, rival] if contest == "turns" else [])
+    if best == "none" or scores[best] >= UPRIGHT_MARGIN * scores["none"]:
+        return "none", []
+    far = angles is not None and angles[best] > UPRIGHT_ANGLE
+    return best, (["none", best] if far and contest != "off" else [])
 
 
 def canonical_frame(points: np.ndarray) -> np.ndarray:
@@ -122,7 +136,8 @@ def resolve_prior(prior: str, entry: dict) -> str:
     return prior
 
 
-def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none") -> tuple[object, object, dict]:
+def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
+                 contest: str = "far") -> tuple[object, object, dict]:
     """(shape 1, shape 2) as the matcher should see them, and what to record (candidates, scores, choice).
 
     Only `auto` without a prior touches shape 1: the pair is turned into the target's canonical frame,
@@ -145,14 +160,29 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none") ->
     direct = out.get("arrays", {}).get("p2p_21_refined", out["p2p_21"])
     cands = pose_hypotheses(x1, x2, direct, out["p2p_21"])
     scores = {name: rms_residual(x2, x1[direct], R) for name, R in cands.items()}
-    choice = choose_pose(scores, prior == "upright")
-    R = cands[choice]
-    info = {"align": mode, "align_prior": prior, "align_choice": choice, "align_rotation": R.tolist(),
-            "align_candidates": {name: {"score": scores[name], "degrees_from_stored": rotation_angle(Rc),
+    angles = {name: rotation_angle(Rc) for name, Rc in cands.items()}
+    choice, contest = choose_pose(scores, prior == "upright", angles, contest)
+    info = {"align": mode, "align_prior": prior, "align_choice": choice, "align_rotation": cands[choice].tolist(),
+            "align_candidates": {name: {"score": scores[name], "degrees_from_stored": angles[name],
                                         "rotation": Rc.tolist()} for name, Rc in cands.items()},
+            "align_contest": contest,
             "align_map": dict(out.get("info", {}))}
-    if prior == "upright":
-        return shape1, (shape2 if choice == "none" else rotated(shape2, R)), info
-    Q1 = canonical_frame(x1)
-    info["align_target_rotation"] = Q1.tolist()
-    return rotated(shape1, Q1), rotated(shape2, R @ Q1), info
+    if prior != "upright":
+        info["align_target_rotation"] = canonical_frame(x1).tolist()
+    return (*pose_shapes(shape1, shape2, info, choice), info)
+
+
+def pose_shapes(shape1, shape2, info: dict, name: str) -> tuple[object, object]:
+    """(shape 1, shape 2) as the matcher sees them under the recorded hypothesis `name` of `auto`:
+    the source rotated onto the target, both in the target's canonical frame when one is recorded."""
+    R = np.asarray(info["align_candidates"][name]["rotation"])
+    if "align_target_rotation" not in info:
+        return shape1, (shape2 if name == "none" else rotated(shape2, R))
+    Q1 = np.asarray(info["align_target_rotation"])
+    return rotated(shape1, Q1), rotated(shape2, R @ Q1)
+
+
+def with_choice(info: dict, name: str, objectives: dict) -> dict:
+    """The alignment record after a contest: the winner as the choice, and every objective weighed."""
+    return {**info, "align_choice": name, "align_rotation": info["align_candidates"][name]["rotation"],
+            "align_contest_objectives": objectives}

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import datasets as ds
 from . import store
-from .align import align_source
+from .align import align_source, pose_shapes, with_choice
 from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
 from .matchers import MatchContext, load_plugins, run_matcher
@@ -52,6 +52,25 @@ def seed_everything(seed: int) -> None:
         pass
 
 
+def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict, ctx: MatchContext) -> tuple[dict, dict]:
+    """The matcher's output and the alignment record. Where the alignment left a contest between pose
+    hypotheses (`align_contest`) and the matcher reports an objective of its own (`info.objective`,
+    lower is better; SNK's loss), the matcher also runs from the other hypotheses, each with its own
+    scratch folder, and the lowest objective wins; no ground truth is involved."""
+    out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, ctx)
+    contest = align_info.get("align_contest") or []
+    if len(contest) < 2 or "objective" not in out.get("info", {}):
+        return out, align_info
+    outs = {align_info["align_choice"]: out}
+    for name in contest:
+        if name not in outs:
+            sub = MatchContext(scratch=None if ctx.scratch is None else ctx.scratch / f"pose-{name}", quiet=ctx.quiet)
+            outs[name] = run_matcher(plan.method, *pose_shapes(s1, s2, align_info, name), plan.cfg, sub)
+    objectives = {name: float(o["info"]["objective"]) for name, o in outs.items()}
+    win = min(objectives, key=objectives.get)
+    return outs[win], with_choice(align_info, win, objectives)
+
+
 def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
     """Run the matcher on one pair, score it, store the row; a failure is stored as a failed row."""
     ctx = MatchContext(scratch=plan.rdir / "pairs" / f"{pair.id}.work", quiet=options.quiet)  # kept until stored
@@ -70,9 +89,10 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         seed_everything(int(plan.cfg.get("seed", 0)))
         with PeakRSS(options.timeout_s, options.max_mem_mb) as mem:
             t1 = time.perf_counter()
-            s1_in, s2_in, align_info = (align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"))
+            s1_in, s2_in, align_info = (align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
+                                                     plan.cfg.get("pose_contest", "far"))
                                         if "align" in plan.cfg else (s1, s2, {}))
-            out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, ctx)
+            out, align_info = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}
         # Spectral operators count as preprocessing at the cost they had when computed, cached or not.

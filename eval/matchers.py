@@ -130,12 +130,16 @@ def parse_value(text: str):
         return text
 
 
+# Options the harness reads beside a matcher's own `align` (eval.align): accepted for any such matcher.
+HARNESS_ALIGN_OPTIONS = ("align_prior", "pose_contest")
+
+
 def resolve_config(name: str, sets: dict | None = None) -> dict:
     """The method's defaults overridden by `--set key=value` pairs; unknown keys are an error."""
     defaults = get_matcher(name)["defaults"]
     cfg = dict(defaults)
     for key, value in (sets or {}).items():
-        if key not in defaults and not (key == "align_prior" and "align" in defaults):  # the harness's option
+        if key not in defaults and not (key in HARNESS_ALIGN_OPTIONS and "align" in defaults):  # the harness's
             raise KeyError(f"method {name!r} has no option {key!r}; options: {', '.join(sorted(defaults))}")
         cfg[key] = value
     return cfg

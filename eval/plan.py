@@ -66,6 +66,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
+        cfg.setdefault("pose_contest", "far")
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")

@@ -21,8 +21,8 @@ QUOTED_DATASET = {"SHREC19_r": "SHREC19_r_rebuilt"}
 def run_label(spec: dict) -> str:
     """The method name, plus the options that differ from its defaults (and a non-default solver).
 
-    An `align_prior` the harness resolved from the default (`protocol`: upright or none, by dataset) is
-    the default, not a choice, and is not shown: `snk` on FAUST_r is labelled `snk`.
+    An `align_prior` the harness resolved from the default (`protocol`: upright or none, by dataset), and
+    the default `pose_contest`, are not choices and are not shown: `snk` on FAUST_r is labelled `snk`.
     """
     try:
         defaults = dict(get_matcher(spec["method"])["defaults"])
@@ -33,6 +33,7 @@ def run_label(spec: dict) -> str:
             defaults["align_prior"] = resolve_prior(defaults.get("align_prior", "protocol"), get_protocol(spec["dataset"]))
         except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
             pass
+        defaults.setdefault("pose_contest", "far")
     diff = [f"{k}={v}" for k, v in sorted(spec["config"].items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":

@@ -30,7 +30,7 @@ SNK_DEFAULTS = {
     "w_mse": 1.0, "w_fmap": 1.0, "w_cycle": 1.0, "w_primo": 1.0, "w_arap": 0.0, "primo_h": 0.02,
     "dropout": True, "features": "xyz", "encoder": "diffusionnet", "decoder": "prism", "recon_loss": "mse",
     "output_start": "nn", "zoomout_final": 128,
-    "device": "cpu", "dtype": "float32", "threads": 1, "align": "protocol", "align_prior": "protocol",
+    "device": "cpu", "dtype": "float32", "threads": 1, "align": "protocol", "align_prior": "protocol", "pose_contest": "far",
 }
 
 # The paper's ablations (supplementary table 2), each one flag away from the default `snk`.
@@ -154,7 +154,7 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
     p2p_21, X3 = output_map(shape1, shape2, c1, c2, fit["X3"], fit["C12"], cfg)
     info = dict(fit["info"])
     info.update({"preprocess_s": res["geometry_s"] + info["setup_s"], "output_s": time.perf_counter() - t1,
-                 "fit_vertices": [c1.n, c2.n]})
+                 "fit_vertices": [c1.n, c2.n], "objective": info["best_loss"]})  # what a pose contest compares
     if c1 is not shape1:  # stored in shape 1's unit-area frame, where `show` draws it
         X3 = X3 * np.sqrt(c1.area) + c1.verts.mean(axis=0)
     return {"p2p_21": p2p_21, "C12": fit["C12"], "arrays": {"X3": X3.astype(np.float32)}, "info": info}

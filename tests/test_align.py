@@ -56,9 +56,13 @@ def test_the_fit_scores_best_and_a_turn_worst_through_a_correct_map():
 
 
 def test_the_upright_prior_keeps_the_stored_pose_unless_a_hypothesis_is_clearly_better():
-    assert choose_pose({"none": 1.0, "fit": 0.95, "fit-turn0": 2.0}, upright=False) == "fit"
-    assert choose_pose({"none": 1.0, "fit": 0.95, "fit-turn0": 2.0}, upright=True) == "none"
-    assert choose_pose({"none": 1.0, "fit": 0.6, "fit-turn0": 2.0}, upright=True) == "fit"
+    scores = {"none": 1.0, "fit": 0.95, "fit-turn0": 2.0}
+    assert choose_pose(scores, upright=False) == ("fit", [])
+    assert choose_pose(scores, upright=True) == ("none", [])
+    near, far = {"none": 0.0, "fit": 20.0, "fit-turn0": 170.0}, {"none": 0.0, "fit": 100.0, "fit-turn0": 80.0}
+    assert choose_pose({**scores, "fit": 0.6}, upright=True, angles=near) == ("fit", [])
+    # a clearly better hypothesis far from the stored pose is weighed against it by the matcher's objective
+    assert choose_pose({**scores, "fit": 0.6}, upright=True, angles=far) == ("fit", ["none", "fit"])
 
 
 def _faust_pair(data_root, a, b):
@@ -82,6 +86,7 @@ def test_auto_with_the_upright_prior_avoids_the_far_candidate(data_root, pair, c
     t1, t2, info = align_source("auto", s1, s2, truth, prior="upright")
     assert t1 is s1
     assert info["align_choice"] == choice
+    assert info["align_contest"] == (["none", "fit"] if choice == "fit" else [])  # 82 degrees from the stored pose
     R = np.asarray(info["align_rotation"])
     assert np.allclose(t2.verts_unit, s2.verts_unit @ R)
     assert rotation_angle(R.T @ R_oracle) < 30
