@@ -98,11 +98,7 @@ def main():
 def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
         timeout_per_pair, max_memory, backend, scheduler, workers, data_root, results):
     """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
-    from reports.plots import plot_curves
-    from reports.tables import run_label
-
     from .runner import RunOptions, execute, plan_run
-    from .store import results_root
 
     options = RunOptions(jobs=jobs, retry_failed=retry_failed, timeout_s=timeout_per_pair, max_mem_mb=max_memory,
                          backend=backend, scheduler=scheduler, workers=workers)
@@ -113,7 +109,54 @@ def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, ret
         raise click.ClickException(str(exc).strip('"'))
     for note in plan.notes:
         click.echo(f"note: {note}", err=True)
-    summary = execute(plan)
+    _finish(plan, execute(plan), results, no_plot, as_json)
+
+
+@main.command()
+@click.option("--dataset", "-d", required=True, help="Dataset the maps are for (see `snk-bench datasets`).")
+@click.option("--maps", "maps_dir", required=True, type=click.Path(file_okay=False),
+              help="Folder of point maps, DIR/<pair id>.txt or .npy: one target vertex per source vertex.")
+@click.option("--name", "label", required=True, help="The method's name in the reports (shown as 'NAME (imported)').")
+@click.option("--one-based", is_flag=True, help="The files count vertices from 1 (Matlab), not 0.")
+@click.option("--skip-missing", is_flag=True, help="Score the pairs that have a map; by default a missing map is an error.")
+@click.option("--split", default="test", show_default=True, help="Protocol split the maps cover.")
+@click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Pairs scored in parallel.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON summary object as the last line.")
+@click.option("--no-plot", is_flag=True, help="Do not write the error-curve figure.")
+@DATA_ROOT
+@RESULTS
+def score(dataset, maps_dir, label, one_based, skip_missing, split, jobs, as_json, no_plot, data_root, results):
+    """Score point maps made elsewhere on DATASET exactly as a run scores a method's maps; the rows are
+    stored under --results and every report shows them as NAME (imported). Pair ids: `snk-bench pairs`."""
+    from .runner import RunOptions, execute, plan_run
+    from .score import check_maps
+
+    maps = Path(maps_dir).resolve()
+    if not maps.is_dir():
+        raise click.ClickException(f"{maps}: no such folder of maps")
+    try:
+        plan = plan_run(dataset, "imported", {"maps": str(maps), "name": label, "one_based": one_based}, out=results,
+                        data_root=data_root, split=split, options=RunOptions(jobs=jobs))
+        keep, problems = check_maps(plan, maps, one_based, skip_missing)
+    except (DataError, KeyError) as exc:
+        raise click.ClickException(str(exc).strip('"'))
+    if problems:
+        shown = "\n  ".join(problems[:20]) + (f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else "")
+        tip = "\n(--skip-missing scores the pairs that have a map)" if any("no map for pair" in m for m in problems) else ""
+        raise click.ClickException(f"{len(problems)} problem(s) with the maps in {maps}, nothing scored:\n  {shown}{tip}")
+    if not keep:
+        raise click.ClickException(f"{maps}: no map for any {split} pair of {plan.entry['name']}")
+    plan.pairs = keep
+    _finish(plan, execute(plan), results, no_plot, as_json)
+
+
+def _finish(plan, summary: dict, results, no_plot: bool, as_json: bool) -> None:
+    """A run's summary line, curves and JSON; exit status 1 when every pair failed."""
+    from reports.plots import plot_curves
+    from reports.tables import run_label
+
+    from .store import results_root
+
     summary["label"] = run_label(plan.spec)
     _print_summary(summary)
     if not no_plot and summary["pairs_ok"]:
@@ -155,6 +198,25 @@ def datasets(check, data_root):
                f"prepared copies: {ds.prepared_root()}")
     for line in dataset_report(root, check):
         click.echo(line)
+
+
+@main.command()
+@click.option("--dataset", "-d", required=True)
+@click.option("--split", default="test", show_default=True)
+@DATA_ROOT
+def pairs(dataset, split, data_root):
+    """List the pairs of DATASET: pair id (as rows and map files name it), source, target."""
+    from protocols import get_protocol
+
+    try:
+        found, notes = ds.all_pairs(get_protocol(dataset), ds.data_root(data_root), split)
+    except (DataError, KeyError) as exc:
+        raise click.ClickException(str(exc).strip('"'))
+    for note in notes:
+        click.echo(f"note: {note}", err=True)
+    click.echo("pair_id\tsource\ttarget")
+    for p in found:
+        click.echo(f"{p.id}\t{p.shape2}\t{p.shape1}")
 
 
 @main.command()

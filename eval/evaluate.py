@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
 import shutil
@@ -64,7 +65,7 @@ def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict, ct
     outs = {align_info["align_choice"]: out}
     for name in contest:
         if name not in outs:
-            sub = MatchContext(scratch=None if ctx.scratch is None else ctx.scratch / f"pose-{name}", quiet=ctx.quiet)
+            sub = dataclasses.replace(ctx, scratch=None if ctx.scratch is None else ctx.scratch / f"pose-{name}")
             outs[name] = run_matcher(plan.method, *pose_shapes(s1, s2, align_info, name), plan.cfg, sub)
     objectives = {name: float(o["info"]["objective"]) for name, o in outs.items()}
     win = min(objectives, key=objectives.get)
@@ -73,7 +74,7 @@ def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict, ct
 
 def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
     """Run the matcher on one pair, score it, store the row; a failure is stored as a failed row."""
-    ctx = MatchContext(scratch=plan.rdir / "pairs" / f"{pair.id}.work", quiet=options.quiet)  # kept until stored
+    ctx = MatchContext(plan.rdir / "pairs" / f"{pair.id}.work", options.quiet, pair.id)  # kept until stored
     row = {"pair_id": pair.id, "pair": [pair.a, pair.b], "shape1": pair.shape1, "shape2": pair.shape2,
            "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
            "config": plan.cfg, "config_hash": store.run_key(plan.spec), "align": plan.cfg.get("align", "n/a"),

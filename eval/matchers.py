@@ -23,7 +23,7 @@ from typing import Callable
 
 MATCHERS: dict[str, dict] = {}
 # Modules that register matchers when imported; SNK registers itself from snk.matcher.
-PROVIDERS = ("baselines.matchers", "baselines.peers", "snk.matcher")
+PROVIDERS = ("baselines.matchers", "baselines.peers", "snk.matcher", "eval.score")
 # Your own methods: module names or .py files, comma-separated, imported after the built-in providers.
 PLUGINS_ENV = "SNK_BENCH_MATCHERS"
 
@@ -35,10 +35,12 @@ class MatchContext:
 
     `scratch`: a per-pair folder for resumable state (SNK's checkpoints), removed once the pair's row is
     stored; None outside a run. `quiet`: no per-iteration progress output (Dask workers, SNK_BENCH_QUIET).
+    `pair_id`: the pair's id as rows name it (the `imported` matcher reads its map file by it).
     """
 
     scratch: Path | None = None
     quiet: bool = False
+    pair_id: str | None = None
 
     def scratch_file(self, name: str) -> Path | None:
         """A path for `name` in the scratch folder (created), or None when there is none."""
@@ -49,7 +51,8 @@ class MatchContext:
 
 
 def register(name: str, defaults: dict, description: str = "", kind: str = "ours") -> Callable:
-    """`kind`: "ours" for this project's implementations, "peer" for wrapped outside implementations."""
+    """`kind`: "ours" for this project's implementations, "peer" for wrapped outside implementations,
+    "imported" for maps made elsewhere (eval.score)."""
     def deco(fn: Callable) -> Callable:
         known = MATCHERS.get(name)
         if known is not None and (known["fn"].__module__, known["fn"].__qualname__) != (fn.__module__, fn.__qualname__):

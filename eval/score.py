@@ -1,5 +1,6 @@
 """Scoring maps made elsewhere: one point map a pair, read from a folder, scored exactly as a run scores
-its matcher's map, stored as rows that every report reads like any other method's (marked imported).
+its matcher's map (the `imported` matcher runs through the same pair evaluation), stored as rows that
+every report reads like any other method's, marked imported.
 
 A map file is `DIR/<pair id>.txt` (one integer a line) or `DIR/<pair id>.npy` (a 1-d integer array),
 the pair id as the harness names it (`tr_reg_080__tr_reg_081`; `snk-bench datasets` and the rows show
@@ -13,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import datasets as ds
 from .io import DataError
+from .matchers import register
 
 MAP_SUFFIXES = (".npy", ".txt")
 
@@ -63,3 +66,52 @@ def read_map(path: Path, n_target: int, n_source: int, one_based: bool = False) 
         raise DataError(f"{path}: index {bad + (1 if one_based else 0)} is out of range for a target of {n_target} "
                         f"vertices ({base}){hint}")
     return p2p
+
+
+IMPORTED_DEFAULTS = {"maps": "", "name": "", "one_based": False}
+
+
+@register("imported", IMPORTED_DEFAULTS, "maps made elsewhere, read from a folder (snk-bench score)", kind="imported")
+def match_imported(shape1, shape2, cfg: dict, ctx=None) -> dict:
+    """The stored map of the pair at hand, read from `cfg["maps"]`; the harness scores it as any other."""
+    if not cfg["maps"] or ctx is None or ctx.pair_id is None:
+        raise DataError("method 'imported' reads maps from a folder: use `snk-bench score --maps DIR --name LABEL`")
+    path = map_file(Path(cfg["maps"]), ctx.pair_id)
+    return {"p2p_21": read_map(path, shape1.n, shape2.n, bool(cfg["one_based"])), "info": {"map_file": path.name}}
+
+
+def check_maps(plan, maps_dir: Path, one_based: bool, skip_missing: bool = False) -> tuple[list, list[str]]:
+    """(the pairs to score, problems): every map of the plan's pairs is read and checked before anything is
+    stored, so that a bad folder is one clear list of errors, each naming its file. Files that name no
+    pair of the selection are reported too (a pair named in the other order gets a hint)."""
+    problems, keep = [], []
+    shapes: dict[str, int] = {}
+
+    def n_vertices(name):
+        if name not in shapes:
+            shapes[name] = ds.load_shape(plan.entry, plan.root, name).n
+        return shapes[name]
+
+    for pair in plan.pairs:
+        try:
+            path = map_file(maps_dir, pair.id)
+        except DataError as exc:
+            if not skip_missing:
+                problems.append(str(exc))
+            continue
+        try:
+            read_map(path, n_vertices(pair.shape1), n_vertices(pair.shape2), one_based)
+            keep.append(pair)
+        except DataError as exc:
+            problems.append(str(exc))
+    known = {p.id for p in plan.pairs}
+    reversed_pairs = {f"{p.b}__{p.a}": p for p in plan.pairs}
+    for path in sorted(maps_dir.iterdir()) if maps_dir.is_dir() else []:
+        if path.suffix not in MAP_SUFFIXES or path.stem in known:
+            continue
+        p = reversed_pairs.get(path.stem)
+        hint = (f": the harness names this pair {p.id}; rename the file, and check that the map gives a vertex "
+                f"of the target {p.shape1} for every vertex of the source {p.shape2}" if p
+                else ": it names no pair of this selection (the ids: snk-bench pairs)")
+        problems.append(f"{path}{hint}")
+    return keep, problems

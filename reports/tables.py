@@ -24,6 +24,8 @@ def run_label(spec: dict) -> str:
     An `align_prior` the harness resolved from the default (`protocol`: upright or none, by dataset), and
     the default `pose_contest`, are not choices and are not shown: `snk` on FAUST_r is labelled `snk`.
     """
+    if spec["method"] == "imported":  # maps made elsewhere: the name they were scored under
+        return f"{spec['config'].get('name') or 'maps'} (imported)"
     try:
         defaults = dict(get_matcher(spec["method"])["defaults"])
     except KeyError:
@@ -45,12 +47,14 @@ GT_ALIGNED = "ground-truth alignment, not zero-shot"
 
 
 def measured_kind(spec: dict) -> str:
-    """'measured' for our implementations, 'measured (peer)' for wrapped outside ones; a run whose
-    alignment used the ground truth (`align=oracle`) is marked as such, in a group of its own."""
+    """'measured' for our implementations, 'measured (peer)' for wrapped outside ones, 'measured
+    (imported)' for maps made elsewhere and scored here; a run whose alignment used the ground truth
+    (`align=oracle`) is marked as such, in a group of its own."""
     try:
-        kind = "measured (peer)" if get_matcher(spec["method"]).get("kind") == "peer" else "measured"
+        registered = get_matcher(spec["method"]).get("kind")
     except KeyError:
-        kind = "measured"
+        registered = None
+    kind = f"measured ({registered})" if registered in ("peer", "imported") else "measured"
     return f"{kind}, {GT_ALIGNED}" if spec["config"].get("align") == "oracle" else kind
 
 
@@ -126,6 +130,8 @@ def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
         for key, column in SUMMARY_COLUMNS.items():
             value = summary[key]
             record[column] = np.nan if value is None and key not in ("ci95", "pairs_total") else value
+        if record["kind"].startswith("measured (imported)"):  # reading a file is not the method's runtime
+            record.update({c: np.nan for c in ("s_per_pair", "preprocess_s", "match_s", "peak_rss_mb")})
         record.update({"geodesic": run.spec.get("geodesic", "heat"), "align": run.spec["config"].get("align", "n/a")})
         records.append(record)
     runs = pd.DataFrame.from_records(records)
@@ -173,8 +179,9 @@ def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False,
 
 def _kind_order(kind: str) -> int:
     if kind.startswith("measured"):
-        return (0 if kind.split(",")[0] == "measured" else 1) + (2 if GT_ALIGNED in kind else 0)
-    return 4
+        base = {"measured": 0, "measured (peer)": 1, "measured (imported)": 2}.get(kind.split(",")[0], 2)
+        return base + (3 if GT_ALIGNED in kind else 0)
+    return 6
 
 
 def _fmt(v, digits=2) -> str:
