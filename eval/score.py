@@ -55,7 +55,7 @@ def read_map(path: Path, n_target: int, n_source: int, one_based: bool = False) 
         raise DataError(f"{path}: the map holds {values.dtype} entries (vertex indices expected)")
     p2p = values.astype(np.int64) - (1 if one_based else 0)
     if len(p2p) != n_source:
-        hint = (f"; it has one entry per target vertex: is it the map in the other direction (target -> source)?"
+        hint = ("; it has one entry per target vertex: is it the map in the other direction (target -> source)?"
                 if len(p2p) == n_target else "")
         raise DataError(f"{path}: {len(p2p)} entries, expected one per source vertex ({n_source}){hint}")
     if p2p.min() < 0 or p2p.max() >= n_target:
