@@ -11,7 +11,8 @@ import tomllib
 from pathlib import Path
 
 HERE = Path(__file__).parent
-PUBLISHED = HERE / "published_results.csv"
+PUBLISHED = HERE / "published_results.csv"  # the SNK paper's tables 1 and 2
+LATER = HERE / "later_results.csv"  # later papers on the same datasets, each row with its source
 
 
 def _folders() -> list[Path]:

@@ -12,7 +12,7 @@ from eval import store
 from eval.align import resolve_prior
 from eval.matchers import get_matcher
 from eval.metrics import summarise_run
-from protocols import PUBLISHED, all_protocols, get_protocol
+from protocols import LATER, PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
 QUOTED_DATASET = {"SHREC19_r": "SHREC19_r_rebuilt"}
@@ -140,12 +140,19 @@ def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
     return runs
 
 
+# Zero-shot methods of SNK's line align the non-oriented sets with a ground-truth rigid fit in their
+# public code (docs/snk.md, Alignment): their quoted rows say so, as our align=oracle rows do.
+GT_ALIGNED_QUOTED = {"zero-shot"}
+
+
 def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
-    q = pd.read_csv(PUBLISHED)
+    """The papers' numbers: the SNK paper's tables, then later results on the same datasets."""
+    q = pd.concat([pd.read_csv(PUBLISHED), pd.read_csv(LATER)], ignore_index=True)
     q["dataset"] = q["dataset"].map(lambda d: dataset_label(QUOTED_DATASET.get(d, d), d in QUOTED_DATASET))
     q = q.rename(columns={"mean_geodesic_error_x100": "mean_error_x100"})
-    q["kind"] = "quoted: " + q["source"].str.replace(r" tables? \d+", "", regex=True)
-    q["method"] = q["method"] + " (" + q["family"] + ")"
+    q["kind"] = "quoted: " + q["source"].str.replace(r" (comparison )?tables?( [\d\-, ]+)?$", "", regex=True)
+    family = q["family"].where(~q["family"].isin(GT_ALIGNED_QUOTED), q["family"] + ", ground-truth-aligned")
+    q["method"] = q["method"] + " (" + family + ")"
     if datasets is not None:
         q = q[q["dataset"].isin(datasets)]
     return q[["dataset", "method", "kind", "mean_error_x100"]]
@@ -181,7 +188,7 @@ def _kind_order(kind: str) -> int:
     if kind.startswith("measured"):
         base = {"measured": 0, "measured (peer)": 1, "measured (imported)": 2}.get(kind.split(",")[0], 2)
         return base + (3 if GT_ALIGNED in kind else 0)
-    return 6
+    return 6 if kind == "quoted: SNK paper" else 7
 
 
 def _fmt(v, digits=2) -> str:

@@ -158,3 +158,23 @@ def test_labels_leave_out_the_prior_the_harness_resolved(tmp_path):
     assert run_label(plan_run("synthetic", "snk", out=tmp_path).spec) == "snk"
     assert run_label(plan_run("synthetic", "snk", {"align_prior": "none"}, out=tmp_path).spec) == "snk[align_prior=none]"
     assert run_label(plan_run("synthetic", "nn-xyz", {"align": "auto"}, out=tmp_path).spec) == "nn-xyz[align=auto]"
+
+
+def test_quoted_rows_hold_later_papers_with_sources_and_mark_gt_aligned_zero_shot():
+    """Every later result of protocols/later_results.csv is quoted with its source; the zero-shot rows
+    of SNK's line (SNK, DiffuMatch) say they were ground-truth-aligned, the others do not."""
+    import pandas as pd
+
+    from protocols import LATER, PUBLISHED
+    from reports.tables import quoted_rows
+
+    later = pd.read_csv(LATER)
+    q = quoted_rows()
+    assert len(q) == len(pd.read_csv(PUBLISHED)) + len(later)
+    diffumatch = q[q["method"].str.startswith("DiffuMatch")]
+    assert set(diffumatch["method"]) == {"DiffuMatch (zero-shot, ground-truth-aligned)"}
+    assert set(diffumatch["kind"]) == {"quoted: DiffuMatch (ICCV 2025)"}
+    assert set(q[q["method"].str.startswith("SNK ")]["method"]) == {"SNK (zero-shot, ground-truth-aligned)"}
+    ulrssm = q[q["method"].str.startswith("ULRSSM")]
+    assert set(ulrssm["method"]) == {"ULRSSM (unsupervised)"} and len(ulrssm) == 4
+    assert ulrssm.set_index("dataset").loc["SMAL_r", "mean_error_x100"] == 3.9
