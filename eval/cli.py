@@ -246,8 +246,10 @@ def methods():
 @click.option("--pairs-of", default=None, metavar="LABEL",
               help="Restrict every run to the pairs the run LABEL (as the leaderboard names it, e.g. snk) has "
                    "finished: methods on the same pairs while one is still running. Not for html.")
+@click.option("--heading-level", type=click.IntRange(1, 6), default=2, show_default=True,
+              help="md: level of the report's headings (3 to paste it under a section of your own).")
 @DATA_ROOT
-def report(fmt, output, results, no_quoted, no_gallery, pairs_of, data_root):
+def report(fmt, output, results, no_quoted, no_gallery, pairs_of, heading_level, data_root):
     """Leaderboard from stored rows only: methods x datasets, with quoted published rows marked as quoted."""
     from .store import results_root
 
@@ -263,7 +265,7 @@ def report(fmt, output, results, no_quoted, no_gallery, pairs_of, data_root):
     from reports.tables import render
 
     try:
-        text = render(root, fmt, with_quoted=not no_quoted, pairs_of=pairs_of)
+        text = render(root, fmt, with_quoted=not no_quoted, pairs_of=pairs_of, heading_level=heading_level)
     except ValueError as exc:
         raise click.ClickException(str(exc)) from None
     if output:
@@ -346,3 +348,33 @@ def prepare(dataset, output, target_verts, jobs, data_root):
 
 if __name__ == "__main__":
     main()
+
+
+@main.command()
+@RESULTS
+@click.option("--output", "-o", required=True, type=click.Path(file_okay=False),
+              help="The shipped folder to write (runs.jsonl, pairs.csv.gz), e.g. results/ in the repository.")
+@click.option("--dataset", "-d", "dsets", multiple=True, help="Only runs on these datasets (default: all).")
+@click.option("--method", "-m", "labels", multiple=True, help="Only runs with these labels, as reports name them.")
+@DATA_ROOT
+def export(results, output, dsets, labels, data_root):
+    """Write the per-pair records of stored runs (no arrays) as compact text: a folder that `report
+    --results` reads on a clone without data or results; figures that need per-point errors are left out."""
+    from protocols import get_protocol
+    from reports.tables import run_label, total_pairs
+
+    from .export import export_runs
+    from .store import read_runs, results_root
+
+    names = {get_protocol(d)["name"] for d in dsets}
+    runs = [r for r in read_runs(results_root(results)) if r.rows and not r.shipped
+            and (not names or r.spec["dataset"] in names) and (not labels or run_label(r.spec) in labels)]
+    if not runs:
+        raise click.ClickException("no stored run matches")
+    if data_root:
+        import os
+
+        os.environ["SNK_BENCH_DATA"] = data_root  # total_pairs reads the data root from the environment
+    totals = {"/".join(r.rdir.parts[-3:]): total_pairs(r.spec["dataset"], r.spec.get("split", "test")) for r in runs}
+    n_runs, n_rows = export_runs(runs, Path(output), totals)
+    click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}")

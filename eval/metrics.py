@@ -88,9 +88,12 @@ def summarise_run(run, pairs_total: int | None) -> dict:
     ground-truth-free diagnostics as means over the pairs that carry them. Missing figures are None.
     """
     ok = run.ok
-    errors = [run.errors(r) for r in ok]
     flips = [r.get("mean_error_flip_x100") for r in ok]
-    figures = run_summary(errors, flips, sampled=pairs_total is None or len(ok) < pairs_total)
+    sampled = pairs_total is None or len(ok) < pairs_total
+    if run.shipped:  # per-pair figures only: the point-weighted mean and AUC are exact, median and curves absent
+        figures = shipped_summary(ok, flips, sampled)
+    else:
+        figures = run_summary([run.errors(r) for r in ok], flips, sampled)
 
     def mean(values):
         return float(np.mean(values)) if values else None
@@ -106,6 +109,22 @@ def summarise_run(run, pairs_total: int | None) -> dict:
         "peak_rss_mb": float(np.max([r["peak_rss_mb"] for r in ok])) if ok else None,
         "orientation": mean_diagnostic(ok, "orientation"), "distortion": mean_diagnostic(ok, "distortion"),
     }
+
+
+def shipped_summary(ok: list[dict], flips: list, sampled: bool) -> dict:
+    """run_summary's figures from per-pair rows alone: the mean over all points and the AUC (linear in
+    the pooled curve) are the point-count-weighted means of the pairs' own; median and curves need the
+    per-point errors and are None."""
+    if not ok:
+        return {}
+    counts = np.array([r["n_points"] for r in ok], dtype=np.float64)
+    means = np.array([r["mean_error_x100"] for r in ok])
+    out = {"mean_error_x100": float(np.average(means, weights=counts)),
+           "auc": float(np.average([r["auc"] for r in ok], weights=counts)),
+           "ci95": bootstrap_ci(means, counts) if sampled else None}
+    if all(f is not None for f in flips):
+        out["mean_error_flip_x100"] = float(np.average(flips, weights=counts))
+    return out
 
 
 def mean_diagnostic(rows: list[dict], name: str) -> float | None:

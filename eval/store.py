@@ -6,6 +6,7 @@ leaves a half-written row that a later read would take as valid.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -143,6 +144,8 @@ class StoredRun:
     rdir: Path
     spec: dict
     rows: list[dict]
+    pairs_total: int | None = None  # the protocol's pair count, as a shipped folder records it
+    shipped: bool = False  # read from a shipped folder (eval.export): rows without per-point arrays
 
     @property
     def ok(self) -> list[dict]:
@@ -152,10 +155,12 @@ class StoredRun:
     def only(self, pair_ids) -> StoredRun:
         """The same run with only the rows of `pair_ids`."""
         ids = set(pair_ids)
-        return StoredRun(self.rdir, self.spec, [r for r in self.rows if r["pair_id"] in ids])
+        return dataclasses.replace(self, rows=[r for r in self.rows if r["pair_id"] in ids])
 
     def errors(self, row: dict) -> np.ndarray:
         """The per-point errors of a finished pair (float64, as every summary computes with them)."""
+        if self.shipped:
+            raise ValueError(f"{self.rdir}: a shipped run holds no per-point errors (pair {row['pair_id']})")
         return load_arrays(self.rdir, row["pair_id"])["errors"].astype(np.float64)
 
 
@@ -165,5 +170,11 @@ def read_run(rdir: Path, spec: dict | None = None) -> StoredRun:
 
 
 def read_runs(out: Path) -> list[StoredRun]:
-    """Every run stored under the results folder `out`, in path order: what every report reads."""
+    """Every run stored under the results folder `out`, in path order: what every report reads. A
+    shipped folder (eval.export: runs.jsonl, pairs.csv.gz) is read as one."""
+    from .export import is_shipped, read_shipped
+
+    if is_shipped(out):
+        return [StoredRun(Path(out) / path, spec, rows, total, shipped=True)
+                for path, spec, total, rows in read_shipped(out)]
     return [read_run(rdir, spec) for rdir, spec in iter_runs(out)]

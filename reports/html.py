@@ -101,7 +101,7 @@ def write_html(out: Path, dest_dir: Path, gallery: bool = True, data_root: str |
     for png in sorted(plot_curves(out, dest_dir / "figures")):
         if png.suffix == ".png":
             parts.append(_img(png.read_bytes(), png.stem))
-    stored = store.read_runs(out)
+    stored = [run for run in store.read_runs(out) if not run.shipped]  # pictures need the arrays
     loss = []
     for run in stored:
         if run.spec["method"].startswith("snk"):

@@ -106,6 +106,8 @@ def summarised_runs(out: Path, pairs_of: str | None = None) -> list[tuple[store.
             if col not in ref:
                 continue
             run, total = run.only(ref[col]), len(ref[col])
+        elif run.shipped:  # recorded at export: a clone without the data still knows the split's size
+            total = run.pairs_total
         else:
             total = total_pairs(run.spec["dataset"], run.spec.get("split", "test"))
         if run.rows:
@@ -211,7 +213,8 @@ def details(runs: pd.DataFrame) -> pd.DataFrame:
         return runs
     d = runs.copy()
     d["pairs"] = [f"{p}" if pd.isna(t) else f"{p}/{t}" for p, t in zip(d["pairs"], d["pairs_total"])]
-    return d[DETAIL_COLUMNS].sort_values(["dataset", "mean_error_x100"]).reset_index(drop=True)
+    cols = [c for c in DETAIL_COLUMNS if c != "median_error_x100" or d[c].notna().any()]  # shipped runs: no median
+    return d[cols].sort_values(["dataset", "mean_error_x100"]).reset_index(drop=True)
 
 
 def to_markdown(df: pd.DataFrame) -> str:
@@ -233,7 +236,8 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines)
 
 
-def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str | None = None) -> str:
+def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str | None = None,
+           heading_level: int = 2) -> str:
     wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"), pairs_of=pairs_of)
     if pairs_of and not len(runs):
         raise ValueError(f"no stored run is labelled {pairs_of!r} (the leaderboard's method column names runs)")
@@ -247,7 +251,8 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
            "here (their SHREC19_r column is the literature's remeshed copy, shown beside our rebuilt one)")
     if fmt == "tex":
         return to_latex(wide, cap) + "\n\n" + to_latex(det, "Measured runs: error, AUC, pairs evaluated, runtime")
-    return (f"## Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n\n## Measured runs\n\n"
+    h = "#" * heading_level
+    return (f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n\n{h} Measured runs\n\n"
             f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "
             f"ci95: bootstrap over pairs when a run covers a sample; seconds per pair = preprocessing + matching."
             + (f" Every run restricted to the pairs that {pairs_of} has finished." if pairs_of else "") + "\n\n"

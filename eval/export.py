@@ -1,0 +1,86 @@
+"""Shipped results: the per-pair records of stored runs as compact text, without arrays, from which every
+report table regenerates on a clone that has neither the data nor the results folder.
+
+A shipped folder holds `runs.jsonl` (one line a run: its path, full specification and the protocol's
+pair count) and `pairs.csv.gz` (one line a pair: the figures a report reads). `eval.store.read_runs`
+reads such a folder as it reads a results folder; figures that need per-point errors (the median over
+all points, curves) are absent there.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import json
+from pathlib import Path
+
+import pandas as pd
+
+RUNS_FILE, PAIRS_FILE = "runs.jsonl", "pairs.csv.gz"
+TIMINGS = ("load_s", "preprocess_s", "match_s", "total_s", "eval_s")
+DIAGNOSTICS = ("orientation", "distortion")
+FIGURES = ("n_points", "mean_error_x100", "median_error_x100", "auc", "mean_error_flip_x100")
+
+
+def is_shipped(folder: Path) -> bool:
+    return (Path(folder) / RUNS_FILE).is_file()
+
+
+def pair_record(run_path: str, row: dict) -> dict:
+    """One row as shipped: the figures, the seconds split, memory, diagnostics, seed, commit, pose choice."""
+    rec = {"run": run_path, "pair_id": row["pair_id"], "status": row.get("status"),
+           "error": (row.get("error") or "")[:200]}
+    rec.update({k: row.get(k) for k in FIGURES})
+    rec.update({k: (row.get("timings") or {}).get(k) for k in TIMINGS})
+    rec.update({k: (row.get("diagnostics") or {}).get(k) for k in DIAGNOSTICS})
+    rec.update({"peak_rss_mb": row.get("peak_rss_mb"), "seed": row.get("seed"),
+                "commit": (row.get("versions") or {}).get("snk-bench-commit"),
+                "align_choice": (row.get("info") or {}).get("align_choice")})
+    return rec
+
+
+def export_runs(runs: list, dest: Path, totals: dict) -> tuple[int, int]:
+    """Write the runs (eval.store.StoredRun, with `totals[run path]` their protocol pair counts) to `dest`;
+    (runs, pair rows) written. The files are byte-for-byte the same for the same rows."""
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    lines, records = [], []
+    for run in runs:
+        path = "/".join(run.rdir.parts[-3:])
+        lines.append(json.dumps({"path": path, "spec": run.spec, "pairs_total": totals.get(path)}, sort_keys=True))
+        records += [pair_record(path, r) for r in sorted(run.rows, key=lambda r: r["pair_id"])]
+    (dest / RUNS_FILE).write_text("\n".join(lines) + "\n")
+    text = pd.DataFrame.from_records(records, columns=list(pair_record("", {"pair_id": ""}))).to_csv(
+        index=False, float_format="%.6g")
+    buf = io.BytesIO()
+    with gzip.GzipFile(fileobj=buf, mode="wb", mtime=0) as gz:  # no timestamp: same rows, same bytes
+        gz.write(text.encode())
+    (dest / PAIRS_FILE).write_bytes(buf.getvalue())
+    return len(lines), len(records)
+
+
+def _row(rec: dict) -> dict:
+    """A shipped pair record back in the shape of a stored row (what summaries and tables read)."""
+    def val(k):
+        v = rec.get(k)
+        return None if v is None or (isinstance(v, float) and v != v) else v
+
+    row = {"pair_id": rec["pair_id"], "status": rec["status"], "error": val("error")}
+    row.update({k: val(k) for k in FIGURES})
+    row["timings"] = {k: val(k) for k in TIMINGS}
+    row["diagnostics"] = {k: val(k) for k in DIAGNOSTICS}
+    row.update({"peak_rss_mb": val("peak_rss_mb"), "seed": val("seed"),
+                "versions": {"snk-bench-commit": val("commit")}, "info": {"align_choice": val("align_choice")}})
+    return row
+
+
+def read_shipped(folder: Path) -> list[tuple[str, dict, int | None, list[dict]]]:
+    """(run path, spec, protocol pair count, rows) for every run of a shipped folder."""
+    folder = Path(folder)
+    runs = [json.loads(line) for line in (folder / RUNS_FILE).read_text().splitlines() if line.strip()]
+    pairs = pd.read_csv(folder / PAIRS_FILE, keep_default_na=True, dtype={"pair_id": str, "error": str})
+    pairs = pairs.astype(object).where(pairs.notna(), None)
+    by_run: dict[str, list[dict]] = {}
+    for rec in pairs.to_dict("records"):
+        by_run.setdefault(rec["run"], []).append(_row(rec))
+    return [(r["path"], r["spec"], r.get("pairs_total"), by_run.get(r["path"], [])) for r in runs]

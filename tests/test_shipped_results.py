@@ -1,0 +1,76 @@
+"""Shipped results: exported per-pair records regenerate the report tables, and the README's and
+docs/results.md's tables are exactly what `snk-bench report` makes of the repository's results/."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from eval.cli import main
+from eval.runner import execute, plan_run
+from reports.tables import leaderboard, render
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _invoke(*args):
+    result = CliRunner().invoke(main, list(args))
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+def test_an_export_gives_the_same_tables_as_its_results_folder(tmp_path):
+    """Full and sampled runs of two methods, exported and read back: the same leaderboard cells and run
+    figures (mean, AUC, flip-aware mean, interval, diagnostics, seconds, memory) as the folder they came
+    from, the coverage included; the export is byte-for-byte the same when repeated."""
+    res, shipped = tmp_path / "res", tmp_path / "shipped"
+    execute(plan_run("synthetic", "zoomout", out=res), progress=False)
+    execute(plan_run("synthetic", "nn-xyz", pairs=4, out=res), progress=False)
+    _invoke("export", "--results", str(res), "-o", str(shipped))
+    first = (shipped / "pairs.csv.gz").read_bytes()
+    _invoke("export", "--results", str(res), "-o", str(shipped))
+    assert (shipped / "pairs.csv.gz").read_bytes() == first
+    assert sorted(p.name for p in shipped.iterdir()) == ["pairs.csv.gz", "runs.jsonl"]
+
+    wide_a, runs_a = leaderboard(res, with_quoted=False)
+    wide_b, runs_b = leaderboard(shipped, with_quoted=False)
+    assert list(runs_a["method"]) == list(runs_b["method"]) == ["nn-xyz", "zoomout"]
+    for col in ("pairs", "pairs_total", "mean_error_x100", "auc", "orientation", "distortion", "s_per_pair",
+                "peak_rss_mb"):
+        assert np.allclose(runs_a[col].astype(float), runs_b[col].astype(float), rtol=1e-5), col
+    assert np.allclose(runs_a["ci95"][0], runs_b["ci95"][0], rtol=1e-4)  # the sampled run's interval
+    assert render(shipped, "md", with_quoted=False).split("## Measured")[0] == \
+        render(res, "md", with_quoted=False).split("## Measured")[0]
+    assert "median_error_x100" not in render(shipped, "md")  # needs per-point errors: not shipped
+    assert "(4/15 pairs)" in render(shipped, "md")
+
+
+def test_export_selects_runs_and_says_when_none_matches(tmp_path):
+    res, shipped = tmp_path / "res", tmp_path / "shipped"
+    execute(plan_run("synthetic", "nn-xyz", pairs=2, out=res), progress=False)
+    result = CliRunner().invoke(main, ["export", "--results", str(res), "-o", str(shipped), "-m", "zoomout"])
+    assert result.exit_code != 0 and "no stored run matches" in result.output
+    assert "wrote 1 runs, 2 pair records" in _invoke("export", "--results", str(res), "-o", str(shipped), "-m", "nn-xyz")
+
+
+BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --heading-level 3 -->"
+END = "<!-- end of tables -->"
+
+
+def readme_block() -> str:
+    text = (REPO / "README.md").read_text()
+    match = re.search(re.escape(BEGIN) + r"\n(.*?)\n" + re.escape(END), text, re.S)
+    assert match, "README.md has no generated tables block"
+    return match.group(1)
+
+
+@pytest.mark.skipif(not (REPO / "results" / "runs.jsonl").is_file(), reason="no shipped results/ in this checkout")
+def test_readme_and_results_page_are_the_reports_of_the_shipped_results():
+    """On any clone, with or without data: README's tables and docs/results.md regenerate exactly."""
+    assert readme_block().strip() == render(REPO / "results", "md", with_quoted=False, heading_level=3).strip()
+    page = (REPO / "docs" / "results.md").read_text()
+    assert render(REPO / "results", "md", with_quoted=True).strip() in page
