@@ -109,3 +109,55 @@ def test_auto_without_a_prior_sees_the_same_pair_whatever_the_rotation(data_root
     assert info_rot["align_choice"] == info["align_choice"]
     assert np.abs(b1.verts_unit - a1.verts_unit).max() < 1e-6
     assert np.abs(b2.verts_unit - a2.verts_unit).max() < 1e-6
+
+
+def test_a_pose_contest_keeps_the_hypothesis_with_the_lowest_matcher_objective():
+    """The source stored half-turned: a matcher whose own objective is the poses' disagreement (mean
+    nearest-neighbour distance) wins the contest from the fitted pose, and the record says so; a matcher
+    that reports no objective is run once, from the chosen pose, and the record is left as it was."""
+    from scipy.spatial import cKDTree
+
+    from eval.matchers import MATCHERS, register
+
+    calls = []
+
+    def nn_match(shape1, shape2, cfg):
+        calls.append(cfg["tag"])
+        dist, p2p_21 = cKDTree(shape1.verts).query(shape2.verts)
+        out = {"p2p_21": p2p_21}
+        if cfg["tag"] == "with-objective":
+            out["info"] = {"objective": float(dist.mean())}
+        return out
+
+    register("test-contest-nn", {"tag": ""}, "a test matcher")(nn_match)
+    try:
+        _contest_checks(calls)
+    finally:
+        MATCHERS.pop("test-contest-nn")
+
+
+def _contest_checks(calls):
+    from types import SimpleNamespace
+
+    from eval.align import rotated
+    from eval.evaluate import match_with_contest
+    from eval.matchers import MatchContext
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+
+    verts, faces, _ = make_shape("blob_00")
+    s1 = Shape("a", verts, faces)
+    turn = np.diag([1.0, -1.0, -1.0])  # half-turn about x
+    s2 = rotated(Shape("b", verts, faces), turn)
+    info = {"align_choice": "none", "align_contest": ["none", "fit"],
+            "align_candidates": {"none": {"rotation": np.eye(3).tolist()}, "fit": {"rotation": turn.T.tolist()}}}
+    s1u = rotated(s1, np.eye(3))
+    plan = SimpleNamespace(method="test-contest-nn", cfg={"tag": "with-objective"})
+    out, record = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
+    assert record["align_choice"] == "fit" and calls == ["with-objective", "with-objective"]
+    objectives = record["align_contest_objectives"]
+    assert objectives["fit"] < 1e-9 and objectives["none"] > 0.02  # measured 0.043 on the unit-area blob
+    assert np.array_equal(out["p2p_21"], np.arange(len(verts)))  # the half-turn undone: the identity map
+    plan.cfg = {"tag": "no-objective"}
+    out, record = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
+    assert record is info and calls[2:] == ["no-objective"]
