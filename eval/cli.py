@@ -356,12 +356,14 @@ if __name__ == "__main__":
               help="The shipped folder to write (runs.jsonl, pairs.csv.gz), e.g. results/ in the repository.")
 @click.option("--dataset", "-d", "dsets", multiple=True, help="Only runs on these datasets (default: all).")
 @click.option("--method", "-m", "labels", multiple=True, help="Only runs with these labels, as reports name them.")
+@click.option("--pairs-of", default=None, metavar="LABEL",
+              help="Only the pairs the run LABEL has finished, in every run of its dataset (as report --pairs-of).")
 @DATA_ROOT
-def export(results, output, dsets, labels, data_root):
+def export(results, output, dsets, labels, pairs_of, data_root):
     """Write the per-pair records of stored runs (no arrays) as compact text: a folder that `report
     --results` reads on a clone without data or results; figures that need per-point errors are left out."""
     from protocols import get_protocol
-    from reports.tables import run_label, total_pairs
+    from reports.tables import pairs_finished_by, run_dataset_label, run_label, total_pairs
 
     from .export import export_runs
     from .store import read_runs, results_root
@@ -369,6 +371,10 @@ def export(results, output, dsets, labels, data_root):
     names = {get_protocol(d)["name"] for d in dsets}
     runs = [r for r in read_runs(results_root(results)) if r.rows and not r.shipped
             and (not names or r.spec["dataset"] in names) and (not labels or run_label(r.spec) in labels)]
+    if pairs_of:
+        ref = pairs_finished_by(runs, pairs_of)
+        runs = [r.only(ref[run_dataset_label(r.spec)]) for r in runs if run_dataset_label(r.spec) in ref]
+        runs = [r for r in runs if r.rows]
     if not runs:
         raise click.ClickException("no stored run matches")
     if data_root:

@@ -74,3 +74,13 @@ def test_readme_and_results_page_are_the_reports_of_the_shipped_results():
     assert readme_block().strip() == render(REPO / "results", "md", with_quoted=False, heading_level=3).strip()
     page = (REPO / "docs" / "results.md").read_text()
     assert render(REPO / "results", "md", with_quoted=True).strip() in page
+
+
+def test_export_pairs_of_keeps_only_the_pairs_of_one_run(tmp_path):
+    res, shipped = tmp_path / "res", tmp_path / "shipped"
+    execute(plan_run("synthetic", "zoomout", out=res), progress=False)
+    execute(plan_run("synthetic", "nn-xyz", pairs=3, out=res), progress=False)
+    assert "wrote 2 runs, 6 pair records" in _invoke("export", "--results", str(res), "-o", str(shipped),
+                                                     "--pairs-of", "nn-xyz")
+    md = render(shipped, "md", with_quoted=False)
+    assert md.count("(3/15 pairs)") == 2  # both runs over the same three pairs, of the protocol's 15
