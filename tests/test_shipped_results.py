@@ -57,7 +57,7 @@ def test_export_selects_runs_and_says_when_none_matches(tmp_path):
     assert "wrote 1 runs, 2 pair records" in _invoke("export", "--results", str(res), "-o", str(shipped), "-m", "nn-xyz")
 
 
-BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --heading-level 3 -->"
+BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --heading-level 3 -->"  # as bench/readme_tables.py
 END = "<!-- end of tables -->"
 
 
