@@ -1,9 +1,9 @@
-"""Time and peak memory of one SNK pair at about 1k, 5k, 10k and 20k vertices per shape.
+"""Time and peak memory of one pair (SNK by default) at about 1k to 60k vertices per shape.
 
-    SNK_BENCH_DATA=/path/to/data python bench/snk_scaling.py [--method snk] [--sizes 1000,5000,10000,20000]
+    SNK_BENCH_DATA=/path/to/data python bench/snk_scaling.py [--method snk] [--sizes 1000,5000,10000,20000,40000,60000]
 
-The meshes are the FAUST_r fixture pair (5k vertices), midpoint-subdivided once (~20k) and decimated
-to the other sizes. Each size runs in a fresh process with an empty operator cache, so the time
+The meshes are the FAUST_r fixture pair (5k vertices), midpoint-subdivided as often as a size needs (~20k,
+~80k) and decimated to each size. Each size runs in a fresh process with an empty operator cache, so the time
 includes every precomputation and the peak resident memory is that size's alone. The last two
 columns give the growth of the vertex count and of the peak against the first size: the peak must
 grow no faster than the vertex count (linear memory, no n x n matrix).
@@ -35,7 +35,7 @@ def pair_at(n: int):
     for name in (pair.shape1, pair.shape2):
         s = ds.load_shape(entry, root, name)
         verts, faces = s.verts, s.faces
-        if n > 1.05 * s.n:
+        while n > 1.05 * len(verts):  # each midpoint subdivision quadruples the faces (5k, 20k, 80k)
             verts, faces = trimesh.remesh.subdivide(verts, faces)
         verts, faces = decimate(verts, faces, n)
         shapes.append(Shape(f"{name}@{len(verts)}", verts, faces, source=f"{s.source} at ~{n} vertices"))
@@ -63,7 +63,7 @@ def child(n: int, method: str, sets: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--method", default="snk")
-    ap.add_argument("--sizes", default="1000,5000,10000,20000")
+    ap.add_argument("--sizes", default="1000,5000,10000,20000,40000,60000")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
