@@ -4,7 +4,7 @@ report table regenerates on a clone that has neither the data nor the results fo
 A shipped folder holds `runs.jsonl` (one line a run: its path, full specification and the protocol's
 pair count) and `pairs.csv.gz` (one line a pair: the figures a report reads). `eval.store.read_runs`
 reads such a folder as it reads a results folder; figures that need per-point errors (the median over
-all points, curves) are absent there.
+all points, the curves) are stored once per run at export and shown only for exactly those pairs.
 """
 
 from __future__ import annotations
@@ -39,6 +39,18 @@ def pair_record(run_path: str, row: dict) -> dict:
     return rec
 
 
+def pooled_figures(run) -> dict:
+    """What needs every point of every pair, computed once at export over the run's finished pairs: the
+    median over all points and the cumulative curves (rounded; a report reads them only for exactly
+    these pairs)."""
+    from .metrics import summarise_run
+
+    summary = summarise_run(run, None)
+    return {"pairs_ok": summary["pairs_ok"],
+            "median_error_x100": None if summary["median_error_x100"] is None else round(summary["median_error_x100"], 6),
+            **{k: [round(v, 6) for v in summary[k]] if summary[k] else None for k in ("curve_025", "curve_010")}}
+
+
 def export_runs(runs: list, dest: Path, totals: dict) -> tuple[int, int]:
     """Write the runs (eval.store.StoredRun, with `totals[run path]` their protocol pair counts) to `dest`;
     (runs, pair rows) written. The files are byte-for-byte the same for the same rows."""
@@ -47,7 +59,8 @@ def export_runs(runs: list, dest: Path, totals: dict) -> tuple[int, int]:
     lines, records = [], []
     for run in runs:
         path = "/".join(run.rdir.parts[-3:])
-        lines.append(json.dumps({"path": path, "spec": run.spec, "pairs_total": totals.get(path)}, sort_keys=True))
+        lines.append(json.dumps({"path": path, "spec": run.spec, "pairs_total": totals.get(path),
+                                 "pooled": pooled_figures(run)}, sort_keys=True))
         records += [pair_record(path, r) for r in sorted(run.rows, key=lambda r: r["pair_id"])]
     (dest / RUNS_FILE).write_text("\n".join(lines) + "\n")
     text = pd.DataFrame.from_records(records, columns=list(pair_record("", {"pair_id": ""}))).to_csv(
@@ -74,8 +87,8 @@ def _row(rec: dict) -> dict:
     return row
 
 
-def read_shipped(folder: Path) -> list[tuple[str, dict, int | None, list[dict]]]:
-    """(run path, spec, protocol pair count, rows) for every run of a shipped folder."""
+def read_shipped(folder: Path) -> list[tuple[str, dict, int | None, list[dict], dict | None]]:
+    """(run path, spec, protocol pair count, rows, pooled figures) for every run of a shipped folder."""
     folder = Path(folder)
     runs = [json.loads(line) for line in (folder / RUNS_FILE).read_text().splitlines() if line.strip()]
     pairs = pd.read_csv(folder / PAIRS_FILE, keep_default_na=True, dtype={"pair_id": str, "error": str})
@@ -83,4 +96,4 @@ def read_shipped(folder: Path) -> list[tuple[str, dict, int | None, list[dict]]]
     by_run: dict[str, list[dict]] = {}
     for rec in pairs.to_dict("records"):
         by_run.setdefault(rec["run"], []).append(_row(rec))
-    return [(r["path"], r["spec"], r.get("pairs_total"), by_run.get(r["path"], [])) for r in runs]
+    return [(r["path"], r["spec"], r.get("pairs_total"), by_run.get(r["path"], []), r.get("pooled")) for r in runs]

@@ -90,8 +90,10 @@ def summarise_run(run, pairs_total: int | None) -> dict:
     ok = run.ok
     flips = [r.get("mean_error_flip_x100") for r in ok]
     sampled = pairs_total is None or len(ok) < pairs_total
-    if run.shipped:  # per-pair figures only: the point-weighted mean and AUC are exact, median and curves absent
+    if run.shipped:  # per-pair figures, and the export's median and curves where the pairs are the exported ones
         figures = shipped_summary(ok, flips, sampled)
+        if run.pooled and run.pooled.get("pairs_ok") == len(ok):
+            figures.update({k: run.pooled.get(k) for k in ("median_error_x100", "curve_025", "curve_010")})
     else:
         figures = run_summary([run.errors(r) for r in ok], flips, sampled)
 
@@ -114,7 +116,7 @@ def summarise_run(run, pairs_total: int | None) -> dict:
 def shipped_summary(ok: list[dict], flips: list, sampled: bool) -> dict:
     """run_summary's figures from per-pair rows alone: the mean over all points and the AUC (linear in
     the pooled curve) are the point-count-weighted means of the pairs' own; median and curves need the
-    per-point errors and are None."""
+    per-point errors (summarise_run takes them from the export where it can)."""
     if not ok:
         return {}
     counts = np.array([r["n_points"] for r in ok], dtype=np.float64)

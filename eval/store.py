@@ -146,6 +146,7 @@ class StoredRun:
     rows: list[dict]
     pairs_total: int | None = None  # the protocol's pair count, as a shipped folder records it
     shipped: bool = False  # read from a shipped folder (eval.export): rows without per-point arrays
+    pooled: dict | None = None  # a shipped run's median and curves over its exported pairs
 
     @property
     def ok(self) -> list[dict]:
@@ -175,6 +176,6 @@ def read_runs(out: Path) -> list[StoredRun]:
     from .export import is_shipped, read_shipped
 
     if is_shipped(out):
-        return [StoredRun(Path(out) / path, spec, rows, total, shipped=True)
-                for path, spec, total, rows in read_shipped(out)]
+        return [StoredRun(Path(out) / path, spec, rows, total, shipped=True, pooled=pooled)
+                for path, spec, total, rows, pooled in read_shipped(out)]
     return [read_run(rdir, spec) for rdir, spec in iter_runs(out)]

@@ -45,8 +45,17 @@ def test_an_export_gives_the_same_tables_as_its_results_folder(tmp_path):
     assert np.allclose(runs_a["ci95"][0], runs_b["ci95"][0], rtol=1e-4)  # the sampled run's interval
     assert render(shipped, "md", with_quoted=False).split("## Measured")[0] == \
         render(res, "md", with_quoted=False).split("## Measured")[0]
-    assert "median_error_x100" not in render(shipped, "md")  # needs per-point errors: not shipped
     assert "(4/15 pairs)" in render(shipped, "md")
+    # median and curves over all points: stored once a run at export, shown for exactly those pairs
+    assert np.allclose(runs_a["median_error_x100"], runs_b["median_error_x100"], atol=1e-6)
+    from reports.plots import stored_curves
+
+    curves_a, curves_b = stored_curves(res)["synthetic"], stored_curves(shipped)["synthetic"]
+    for (label_a, sa), (label_b, sb) in zip(curves_a, curves_b):
+        assert label_a == label_b and np.allclose(sa["curve_025"], sb["curve_025"], atol=1e-6)
+    half = leaderboard(shipped, with_quoted=False, pairs_of="nn-xyz")[1].set_index("method")
+    assert np.isnan(half.loc["zoomout", "median_error_x100"])  # 4 of its 15 pairs: no median for those
+    assert not np.isnan(half.loc["nn-xyz", "median_error_x100"])
 
 
 def test_export_selects_runs_and_says_when_none_matches(tmp_path):
