@@ -4,14 +4,15 @@
     python bench/readme_tables.py [--results results]
 
 README.md: the block between its generated-tables markers, `snk-bench report --results results
---no-quoted --heading-level 3`. docs/results.md: a short header, then the full report with the quoted
-rows of the SNK paper and of later papers.
+--no-quoted --heading-level 3`. docs/results.md: a short header, the full report with the quoted rows
+of the SNK paper and of later papers, and the cumulative curves of every dataset (docs/figures/).
 """
 
 from __future__ import annotations
 
 import argparse
 import re
+import shutil
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -30,6 +31,7 @@ truth) used the ground truth for the pose. How the runs were made: the README's 
 
 
 def main() -> None:
+    from reports.plots import plot_curves
     from reports.tables import render
 
     ap = argparse.ArgumentParser()
@@ -43,6 +45,13 @@ def main() -> None:
         raise SystemExit(f"{readme}: no block between {BEGIN!r} and {END!r}")
     readme.write_text(re.sub(pattern, lambda _: f"{BEGIN}\n{block}\n{END}", text, flags=re.S))
     page = PAGE_HEAD + render(Path(args.results), "md", with_quoted=True).strip() + "\n"
+    figures = REPO / "docs" / "figures"
+    shutil.rmtree(figures, ignore_errors=True)
+    pngs = [f for f in plot_curves(Path(args.results), figures) if f.suffix == ".png"]
+    for pdf in figures.glob("*.pdf"):
+        pdf.unlink()
+    if pngs:
+        page += "\n## Cumulative error curves\n\n" + "\n".join(f"![{f.stem}](figures/{f.name})" for f in sorted(pngs)) + "\n"
     (REPO / "docs" / "results.md").write_text(page)
     print(f"wrote the tables of {readme.name} and docs/results.md")
 
