@@ -40,7 +40,7 @@ def main() -> None:
     block = render(Path(args.results), "md", with_quoted=False, heading_level=3).strip()
     readme = REPO / "README.md"
     text = readme.read_text()
-    pattern = re.escape(BEGIN) + r"\n.*?\n" + re.escape(END)
+    pattern = re.escape(BEGIN) + r"\n.*?" + re.escape(END)
     if not re.search(pattern, text, re.S):
         raise SystemExit(f"{readme}: no block between {BEGIN!r} and {END!r}")
     readme.write_text(re.sub(pattern, lambda _: f"{BEGIN}\n{block}\n{END}", text, flags=re.S))
