@@ -85,7 +85,9 @@ def differences(got: dict, want: dict) -> list[str]:
                     if isinstance(value, float) and isinstance(have, float) else have == value)
             if not same:
                 out.append(f"{key} {name}: {have!r}, recorded {value!r}")
-    want_lines, got_lines = want["report"].splitlines(), got["report"].splitlines()
+    # Quoted rows are published numbers (protocols/*.csv), not computed: they grew with later papers'.
+    want_lines, got_lines = ([line for line in r["report"].splitlines() if not line.startswith("| quoted:")]
+                             for r in (want, got))
     out += [f"report: {g!r}, recorded {w!r}" for g, w in zip(got_lines, want_lines) if g != w]
     if len(want_lines) != len(got_lines):
         out.append(f"report: {len(got_lines)} lines, recorded {len(want_lines)}")
