@@ -32,6 +32,7 @@ ALIGN_RULES = {"auto": "pose hypotheses (none, fit, trimmed fit, raw-wks fit, th
                        f"the target's canonical frame; upright: the stored pose unless a score < {UPRIGHT_MARGIN:g} x its "
                        f"own, a winner over {UPRIGHT_ANGLE:g} degrees away contested against it by the matcher's objective"}
 POSE_CONTESTS = ("far", "turns", "off")  # which hypotheses the matcher's own objective settles (see choose_pose)
+DEFAULT_POSE_CONTEST = "far"
 
 
 def rigid_rotation(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -86,7 +87,7 @@ def pose_hypotheses(x1: np.ndarray, x2: np.ndarray, p2p_direct: np.ndarray, p2p_
     return cands
 
 
-def choose_pose(scores: dict, upright: bool, angles: dict | None = None, contest: str = "far") -> tuple[str, list[str]]:
+def choose_pose(scores: dict, upright: bool, angles: dict | None = None, contest: str = DEFAULT_POSE_CONTEST) -> tuple[str, list[str]]:
     """(choice, contest). Without a prior: the lowest-scoring hypothesis. Under the upright prior the
     stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN times the stored pose's
     score. The contest lists hypotheses that a matcher reporting an objective of its own weighs against
@@ -137,7 +138,7 @@ def resolve_prior(prior: str, entry: dict) -> str:
 
 
 def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
-                 contest: str = "far") -> tuple[object, object, dict]:
+                 contest: str = DEFAULT_POSE_CONTEST) -> tuple[object, object, dict]:
     """(shape 1, shape 2) as the matcher should see them, and what to record (candidates, scores, choice).
 
     Only `auto` without a prior touches shape 1: the pair is turned into the target's canonical frame,

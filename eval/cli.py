@@ -346,9 +346,6 @@ def prepare(dataset, output, target_verts, jobs, data_root):
     click.echo(f"wrote {path}")
 
 
-if __name__ == "__main__":
-    main()
-
 
 @main.command()
 @RESULTS
@@ -361,7 +358,7 @@ if __name__ == "__main__":
 @DATA_ROOT
 def export(results, output, dsets, labels, pairs_of, data_root):
     """Write the per-pair records of stored runs (no arrays) as compact text: a folder that `report
-    --results` reads on a clone without data or results; figures that need per-point errors are left out."""
+    --results` reads on a clone without data or results (each run's median and curves computed here)."""
     from protocols import get_protocol
     from reports.tables import pairs_finished_by, run_dataset_label, run_label, total_pairs
 
@@ -377,10 +374,11 @@ def export(results, output, dsets, labels, pairs_of, data_root):
         runs = [r for r in runs if r.rows]
     if not runs:
         raise click.ClickException("no stored run matches")
-    if data_root:
-        import os
-
-        os.environ["SNK_BENCH_DATA"] = data_root  # total_pairs reads the data root from the environment
-    totals = {"/".join(r.rdir.parts[-3:]): total_pairs(r.spec["dataset"], r.spec.get("split", "test")) for r in runs}
+    totals = {"/".join(r.rdir.parts[-3:]): total_pairs(r.spec["dataset"], r.spec.get("split", "test"), data_root)
+              for r in runs}
     n_runs, n_rows = export_runs(runs, Path(output), totals)
     click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}")
+
+
+if __name__ == "__main__":
+    main()

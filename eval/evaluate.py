@@ -13,7 +13,7 @@ import numpy as np
 
 from . import datasets as ds
 from . import store
-from .align import align_source, pose_shapes, with_choice
+from .align import DEFAULT_POSE_CONTEST, align_source, pose_shapes, with_choice
 from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
 from .matchers import MatchContext, load_plugins, run_matcher
@@ -91,7 +91,7 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         with PeakRSS(options.timeout_s, options.max_mem_mb) as mem:
             t1 = time.perf_counter()
             s1_in, s2_in, align_info = (align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
-                                                     plan.cfg.get("pose_contest", "far"))
+                                                     plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST))
                                         if "align" in plan.cfg else (s1, s2, {}))
             out, align_info = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1

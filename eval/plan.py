@@ -11,7 +11,7 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import ALIGN_RULES, WKS_MODES, resolve_prior
+from .align import ALIGN_RULES, DEFAULT_POSE_CONTEST, WKS_MODES, resolve_prior
 from .matchers import plugin_entries, resolve_config
 
 
@@ -66,7 +66,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
-        cfg.setdefault("pose_contest", "far")
+        cfg.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")

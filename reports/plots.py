@@ -21,7 +21,7 @@ def stored_curves(out: Path, pairs_of: str | None = None) -> dict[str, list[tupl
     for run, summary in summarised_runs(out, pairs_of):
         if not summary["pairs_ok"] or (pairs_of and summary["pairs_ok"] < summary["pairs_total"]):
             continue
-        if summary.get("curve_025") is None:  # a shipped run: no per-point errors, no curve
+        if summary.get("curve_025") is None:  # a shipped run restricted to other pairs than it exported
             continue
         oracle = run.spec["config"].get("align") == "oracle"
         label = run_label(run.spec) + (" (ground-truth alignment)" if oracle else "")

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from eval import store
-from eval.align import resolve_prior
+from eval.align import DEFAULT_POSE_CONTEST, resolve_prior
 from eval.matchers import get_matcher
 from eval.metrics import summarise_run
 from protocols import LATER, PUBLISHED, all_protocols, get_protocol
@@ -35,7 +35,7 @@ def run_label(spec: dict) -> str:
             defaults["align_prior"] = resolve_prior(defaults.get("align_prior", "protocol"), get_protocol(spec["dataset"]))
         except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
             pass
-        defaults.setdefault("pose_contest", "far")
+        defaults.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
     diff = [f"{k}={v}" for k, v in sorted(spec["config"].items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":
@@ -69,13 +69,13 @@ def run_dataset_label(spec: dict) -> str:
     return dataset_label(spec["dataset"], spec.get("rebuilt", False), spec.get("split", "test"))
 
 
-def total_pairs(dataset: str, split: str = "test") -> int | None:
+def total_pairs(dataset: str, split: str = "test", data_root: str | None = None) -> int | None:
     """The protocol's pair count, where its data is reachable (for 'n of N' in tables)."""
     from eval import datasets as ds
 
     try:
         entry = next(e for e in all_protocols().values() if e["name"] == dataset)
-        return len(ds.all_pairs(entry, ds.data_root(), split)[0])
+        return len(ds.all_pairs(entry, ds.data_root(data_root), split)[0])
     except Exception:
         return None
 
@@ -213,7 +213,7 @@ def details(runs: pd.DataFrame) -> pd.DataFrame:
         return runs
     d = runs.copy()
     d["pairs"] = [f"{p}" if pd.isna(t) else f"{p}/{t}" for p, t in zip(d["pairs"], d["pairs_total"])]
-    cols = [c for c in DETAIL_COLUMNS if c != "median_error_x100" or d[c].notna().any()]  # shipped runs: no median
+    cols = [c for c in DETAIL_COLUMNS if c != "median_error_x100" or d[c].notna().any()]  # none: shipped, restricted
     return d[cols].sort_values(["dataset", "mean_error_x100"]).reset_index(drop=True)
 
 

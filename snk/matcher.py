@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from baselines.descriptors import hks, wks
 from baselines.fmaps import fm_to_p2p, p2p_to_fm, zoomout
+from eval.align import DEFAULT_POSE_CONTEST
 from eval.matchers import register
 from eval.shapes import Shape, decimate
 
@@ -30,7 +31,7 @@ SNK_DEFAULTS = {
     "w_mse": 1.0, "w_fmap": 1.0, "w_cycle": 1.0, "w_primo": 1.0, "w_arap": 0.0, "primo_h": 0.02,
     "dropout": True, "features": "xyz", "encoder": "diffusionnet", "decoder": "prism", "recon_loss": "mse",
     "output_start": "nn", "zoomout_final": 128,
-    "device": "cpu", "dtype": "float32", "threads": 1, "align": "protocol", "align_prior": "protocol", "pose_contest": "far",
+    "device": "cpu", "dtype": "float32", "threads": 1, "align": "protocol", "align_prior": "protocol", "pose_contest": DEFAULT_POSE_CONTEST,
 }
 
 # The paper's ablations (supplementary table 2), each one flag away from the default `snk`.
