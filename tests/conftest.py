@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +12,12 @@ import pytest
 
 @pytest.fixture(scope="session", autouse=True)
 def isolated_cache(tmp_path_factory):
-    """Tests never read or write the user's cache unless SNK_BENCH_TEST_CACHE names one to reuse."""
-    path = os.environ.get("SNK_BENCH_TEST_CACHE") or str(tmp_path_factory.mktemp("cache"))
+    """Tests never read or write the user's cache unless SNK_BENCH_TEST_CACHE names one to reuse. Under
+    pytest-xdist the workers of one session share it (its files are written atomically, by content key)."""
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # xdist: the session's folder
+    path = os.environ.get("SNK_BENCH_TEST_CACHE") or str(shared / "cache")
+    Path(path).mkdir(parents=True, exist_ok=True)
     old = os.environ.get("SNK_BENCH_CACHE")
     os.environ["SNK_BENCH_CACHE"] = path
     yield Path(path)
@@ -36,6 +41,29 @@ def data_root() -> Path:
             pytest.fail(reason + " (SNK_BENCH_REQUIRE_DATA=1)")
         pytest.skip(reason)
     return Path(value)
+
+
+@pytest.fixture(scope="session")
+def default_job(tmp_path_factory) -> tuple[Path, str]:
+    """`snk-bench run --results DIR --json` (the built-in set, the default method), once a session:
+    (DIR, the command's output). Several tests check this one job; they read DIR and never write it
+    (a test that adds runs takes `default_results`, a copy of its own)."""
+    from click.testing import CliRunner
+
+    from eval.cli import main
+
+    results = tmp_path_factory.mktemp("default-job")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv("SNK_BENCH_DATA", raising=False)  # the built-in set needs no data root
+        res = CliRunner().invoke(main, ["run", "--results", str(results), "--json"])
+    assert res.exit_code == 0, res.output
+    return results, res.output
+
+
+@pytest.fixture
+def default_results(default_job, tmp_path) -> Path:
+    """A copy of the default job's results folder, for a test to add runs to."""
+    return Path(shutil.copytree(default_job[0], tmp_path / "res"))
 
 
 def write_off(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:

@@ -94,9 +94,11 @@ def differences(got: dict, want: dict) -> list[str]:
     return out
 
 
-def test_synthetic_default_job_is_unchanged(tmp_path, monkeypatch):
+def test_synthetic_default_job_is_unchanged(default_job, monkeypatch):
     monkeypatch.delenv("SNK_BENCH_DATA", raising=False)
-    assert differences(synthetic_job(tmp_path), json.loads(EXPECTED.read_text())["synthetic"]) == []
+    results = default_job[0]  # `run --results DIR`, as synthetic_job runs it for --record
+    got = {"rows": stored_rows(results), "report": report_table(results)}
+    assert differences(got, json.loads(EXPECTED.read_text())["synthetic"]) == []
 
 
 def test_fixture_pair_is_unchanged(data_root, tmp_path, monkeypatch):

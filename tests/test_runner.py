@@ -91,14 +91,13 @@ def test_cli_one_pair_and_bad_set(tmp_path):
     assert bad.exit_code != 0 and "key=value" in bad.output
 
 
-def test_default_run_beats_the_sanity_floor(tmp_path):
+def test_default_run_beats_the_sanity_floor(default_job):
     """`snk-bench run` with no arguments: the built-in set, the default method, the table and the curves."""
-    result = CliRunner().invoke(main, ["run", "--results", str(tmp_path), "--json"])
-    assert result.exit_code == 0, result.output
-    summary = json.loads(result.output.strip().splitlines()[-1])
+    results, output = default_job
+    summary = json.loads(output.strip().splitlines()[-1])
     assert summary["dataset"] == "synthetic" and summary["pairs_ok"] == 15
     assert summary["mean_error_x100"] < 6.0  # measured 4.77 for zoomout
-    assert (tmp_path / "plots" / "curves_synthetic.png").is_file()
+    assert (results / "plots" / "curves_synthetic.png").is_file()
     assert np.isfinite(summary["auc"]) and summary["auc"] > 0.5
 
 

@@ -23,12 +23,11 @@ def _invoke(*args):
     return result.output
 
 
-def test_an_export_gives_the_same_tables_as_its_results_folder(tmp_path):
+def test_an_export_gives_the_same_tables_as_its_results_folder(default_results, tmp_path):
     """Full and sampled runs of two methods, exported and read back: the same leaderboard cells and run
     figures (mean, AUC, flip-aware mean, interval, diagnostics, seconds, memory) as the folder they came
     from, the coverage included; the export is byte-for-byte the same when repeated."""
-    res, shipped = tmp_path / "res", tmp_path / "shipped"
-    execute(plan_run("synthetic", "zoomout", out=res), progress=False)
+    res, shipped = default_results, tmp_path / "shipped"  # holds the default job: zoomout on all 15 pairs
     execute(plan_run("synthetic", "nn-xyz", pairs=4, out=res), progress=False)
     _invoke("export", "--results", str(res), "-o", str(shipped))
     first = (shipped / "pairs.csv.gz").read_bytes()
@@ -85,9 +84,8 @@ def test_readme_and_results_page_are_the_reports_of_the_shipped_results():
     assert render(REPO / "results", "md", with_quoted=True).strip() in page
 
 
-def test_export_pairs_of_keeps_only_the_pairs_of_one_run(tmp_path):
-    res, shipped = tmp_path / "res", tmp_path / "shipped"
-    execute(plan_run("synthetic", "zoomout", out=res), progress=False)
+def test_export_pairs_of_keeps_only_the_pairs_of_one_run(default_results, tmp_path):
+    res, shipped = default_results, tmp_path / "shipped"  # zoomout on all 15 pairs
     execute(plan_run("synthetic", "nn-xyz", pairs=3, out=res), progress=False)
     assert "wrote 2 runs, 6 pair records" in _invoke("export", "--results", str(res), "-o", str(shipped),
                                                      "--pairs-of", "nn-xyz")
