@@ -1,0 +1,102 @@
+"""How much the seed moves a method's numbers, and what best-of-N restarts buy, from stored runs that
+differ only in `seed` (same method, dataset, split and every other option).
+
+    snk-bench run -d faust --split train --pairs 10 -m snk --set seed=S --results RESULTS   # S = 0, 1, 2
+    python bench/seed_spread.py --results RESULTS [--dataset FAUST_r] [--method snk] [--split train]
+
+Per pair: the mean error x100 of each seed, their standard deviation, and the error that
+`--set restarts=N` gives from the first seed (seeds seed, ..., seed + N - 1; the fit of lowest own
+objective is kept, no ground truth). That choice is computed here from the rows, exactly: a restart
+of seed s is the fit of a run with seed s, and a pose contest compares each hypothesis's best of the
+restarts, so the kept fit is the one of lowest objective over every seed and hypothesis, which is the
+chosen hypothesis of the seed whose row has the lowest objective. Rows must be from one thread a fit
+(the default), where a seed gives the same fit every time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def groups(results: Path, dataset: str, method: str, split: str) -> dict[str, dict[int, dict]]:
+    """configuration without the seed -> seed -> pair id -> row (finished pairs only)."""
+    from eval import store
+
+    out: dict[str, dict[int, dict]] = defaultdict(dict)
+    for run in store.read_runs(results):
+        spec = run.spec
+        if (spec.get("dataset"), spec.get("method"), spec.get("split")) != (dataset, method, split):
+            continue
+        config = {k: v for k, v in spec["config"].items() if k != "seed"}
+        key = json.dumps({**{k: v for k, v in spec.items() if k != "config"}, "config": config}, sort_keys=True)
+        out[key][int(spec["config"]["seed"])] = {r["pair_id"]: r for r in run.ok}
+    return out
+
+
+def restart_choice(rows_by_seed: dict[int, dict], first: int, n: int) -> dict:
+    """The row that `restarts=n` from seed `first` keeps: the lowest objective among those seeds."""
+    candidates = [rows_by_seed[s] for s in range(first, first + n)]
+    return min(candidates, key=lambda r: r["info"]["objective"])
+
+
+def report(by_seed: dict[int, dict]) -> None:
+    seeds = sorted(by_seed)
+    pairs = sorted(set.intersection(*(set(by_seed[s]) for s in seeds)))
+    if not pairs:
+        print("  no pair finished under every seed")
+        return
+    first = seeds[0]
+    runs_of = [n for n in range(2, len(seeds) + 1) if seeds[:n] == list(range(first, first + n))]
+    head = "".join(f"{'seed ' + str(s):>9}" for s in seeds)
+    print(f"  {'pair':<28}{head}{'std':>8}" + "".join(f"{'restarts=' + str(n):>12}" for n in runs_of))
+    table = {s: [] for s in seeds}
+    stds, chosen = [], {n: [] for n in runs_of}
+    for pid in pairs:
+        errs = [by_seed[s][pid]["mean_error_x100"] for s in seeds]
+        for s, e in zip(seeds, errs):
+            table[s].append(e)
+        stds.append(float(np.std(errs, ddof=1)))
+        line = f"  {pid:<28}" + "".join(f"{e:9.2f}" for e in errs) + f"{stds[-1]:8.2f}"
+        for n in runs_of:
+            row = restart_choice({s: by_seed[s][pid] for s in seeds}, first, n)
+            chosen[n].append(row["mean_error_x100"])
+            line += f"{row['mean_error_x100']:12.2f}"
+        print(line)
+    means = [float(np.mean(table[s])) for s in seeds]
+    print(f"  {'mean':<28}" + "".join(f"{m:9.2f}" for m in means) + f"{np.mean(stds):8.2f}"
+          + "".join(f"{np.mean(chosen[n]):12.2f}" for n in runs_of))
+    print(f"  {len(pairs)} pairs x {len(seeds)} seeds: per-pair standard deviation mean {np.mean(stds):.2f}, "
+          f"median {np.median(stds):.2f}, largest {max(stds):.2f}; the mean over the pairs moves by "
+          f"{max(means) - min(means):.2f} between seeds (std {np.std(means, ddof=1):.2f})")
+    best = np.mean([min(by_seed[s][pid]["mean_error_x100"] for s in seeds) for pid in pairs])
+    print(f"  for reference, the best seed of each pair picked with the ground truth: {best:.2f}")
+    threads = {r["info"].get("threads") for s in seeds for r in by_seed[s].values()}
+    if threads != {1}:
+        print(f"  warning: fits ran on {sorted(threads)} threads; restarts are exact only on one thread")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", required=True, type=Path)
+    ap.add_argument("--dataset", default="FAUST_r", help="the dataset's name as stored (FAUST_r, SCAPE_r, ...)")
+    ap.add_argument("--method", default="snk")
+    ap.add_argument("--split", default="train")
+    args = ap.parse_args()
+    found = {k: v for k, v in groups(args.results, args.dataset, args.method, args.split).items() if len(v) > 1}
+    if not found:
+        raise SystemExit(f"no runs of {args.method} on {args.dataset} {args.split} under {args.results} "
+                         "that differ only in seed")
+    for key, by_seed in found.items():
+        config = json.loads(key)["config"]
+        print(f"{args.method} on {args.dataset} {args.split}, align={config.get('align')}, "
+              f"seeds {sorted(by_seed)}:")
+        report(by_seed)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,39 @@
+"""bench/seed_spread.py reads best-of-N restarts off runs that differ only in seed: its choice must be
+the row a real `--set restarts=N` run stores."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+from eval import store
+from eval.runner import execute, plan_run
+
+SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "seed_spread.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("seed_spread", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_restarts_read_off_seed_runs_equal_a_restarts_run(tmp_path, capsys):
+    sets = {"iterations": 6, "coarse_verts": 300}
+    for seed in (0, 1):
+        execute(plan_run("synthetic", "snk", {**sets, "seed": seed}, pair="blob_00,blob_02", out=tmp_path), progress=False)
+    plan = plan_run("synthetic", "snk", {**sets, "restarts": 2}, pair="blob_00,blob_02", out=tmp_path / "restarts")
+    execute(plan, progress=False)
+    restarted = store.load_rows(plan.rdir)[0]
+
+    seed_spread = _script()
+    found = seed_spread.groups(tmp_path, "synthetic", "snk", "test")
+    assert len(found) == 1
+    by_seed = {s: rows["blob_00__blob_02"] for s, rows in next(iter(found.values())).items()}
+    assert sorted(by_seed) == [0, 1] and by_seed[0]["info"]["objective"] != by_seed[1]["info"]["objective"]
+    kept = seed_spread.restart_choice(by_seed, 0, 2)
+    assert kept["info"]["objective"] == restarted["info"]["objective"]
+    assert kept["mean_error_x100"] == restarted["mean_error_x100"]
+    seed_spread.report(next(iter(found.values())))
+    assert "restarts=2" in capsys.readouterr().out
