@@ -69,7 +69,12 @@ def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict, ct
             outs[name] = run_matcher(plan.method, *pose_shapes(s1, s2, align_info, name), plan.cfg, sub)
     objectives = {name: float(o["info"]["objective"]) for name, o in outs.items()}
     win = min(objectives, key=objectives.get)
-    return outs[win], with_choice(align_info, win, objectives)
+    record = with_choice(align_info, win, objectives)
+    # each hypothesis's loss curve: whether a shorter contest would have picked the same pose
+    curves = {name: o["info"]["loss_curve"]["total"] for name, o in outs.items() if "loss_curve" in o["info"]}
+    if curves:
+        record["align_contest_curves"] = curves
+    return outs[win], record
 
 
 def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:

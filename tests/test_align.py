@@ -126,7 +126,7 @@ def test_a_pose_contest_keeps_the_hypothesis_with_the_lowest_matcher_objective()
         dist, p2p_21 = cKDTree(shape1.verts).query(shape2.verts)
         out = {"p2p_21": p2p_21}
         if cfg["tag"] == "with-objective":
-            out["info"] = {"objective": float(dist.mean())}
+            out["info"] = {"objective": float(dist.mean()), "loss_curve": {"total": [2 * float(dist.mean()), float(dist.mean())]}}
         return out
 
     register("test-contest-nn", {"tag": ""}, "a test matcher")(nn_match)
@@ -157,6 +157,7 @@ def _contest_checks(calls):
     assert record["align_choice"] == "fit" and calls == ["with-objective", "with-objective"]
     objectives = record["align_contest_objectives"]
     assert objectives["fit"] < 1e-9 and objectives["none"] > 0.02  # measured 0.043 on the unit-area blob
+    assert {k: v[-1] for k, v in record["align_contest_curves"].items()} == objectives  # each hypothesis's own curve
     assert np.array_equal(out["p2p_21"], np.arange(len(verts)))  # the half-turn undone: the identity map
     plan.cfg = {"tag": "no-objective"}
     out, record = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
