@@ -1,0 +1,82 @@
+"""Where one fast-mode SNK iteration spends its time, operator by operator (torch profiler).
+
+    SNK_BENCH_DATA=DATA python bench/snk_profile.py [--dataset faust] [--pair tr_reg_012,tr_reg_034] [--split train]
+        [--threads 1] [--warmup 3] [--iterations 10] [--top 15]
+
+Builds the `snk` defaults' copies and networks for one pair, runs `--warmup` training steps, times
+`--iterations` more, then profiles five: the share of the step in dense matrix products (mm, addmm,
+bmm) and the rate they run at (GFLOP/s, from the profiler's flop counts), and the costliest operators
+with their input shapes. A low rate would mean overhead to remove; a rate near the BLAS speed of
+the machine means the time is the networks' arithmetic itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+
+def main() -> None:
+    import torch
+    from torch.profiler import ProfilerActivity, profile
+
+    from eval import datasets as ds
+    from eval.matchers import resolve_config
+    from protocols import get_protocol
+    from snk.matcher import coarse_copy, pair_arrays
+    from snk.optimize import SNKNets, Timers, adam, forward, shape_tensors
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dataset", default="faust")
+    ap.add_argument("--pair", default="tr_reg_012,tr_reg_034")
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--top", type=int, default=15)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    entry, root = get_protocol(args.dataset), ds.data_root()
+    a, b = args.pair.split(",")
+    cfg = resolve_config("snk", {})
+    copies = [coarse_copy(ds.load_shape(entry, root, name), cfg["coarse_verts"]) for name in (a, b)]
+    device, dtype = torch.device("cpu"), torch.float32
+    t1, t2 = (shape_tensors(pair_arrays(c, cfg), cfg, device, dtype) for c in copies)
+    torch.manual_seed(0)
+    nets = SNKNets(cfg, t1["input"].shape[1], len(t1["xyz"]), len(t2["xyz"]))
+    nets.train()
+    opt = adam(list(nets.parameters()), cfg["lr"], device)
+    timers = Timers(device)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        loss, _, _ = forward(nets, t1, t2, cfg, timers)
+        loss.backward()
+        opt.step()
+
+    for _ in range(args.warmup):
+        step()
+    t0 = time.perf_counter()
+    for _ in range(args.iterations):
+        step()
+    per_it = (time.perf_counter() - t0) / args.iterations
+    print(f"{entry['name']} {args.pair}: copies of {copies[0].n} + {copies[1].n} vertices, {args.threads} thread(s), "
+          f"{per_it:.3f} s per iteration ({args.iterations} timed after {args.warmup})")
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True, with_flops=True) as prof:
+        for _ in range(5):
+            step()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    dense = [e for e in events if e.key in ("aten::mm", "aten::addmm", "aten::bmm")]
+    dense_us = sum(e.self_cpu_time_total for e in dense)
+    flops = sum(e.flops for e in dense)
+    print(f"dense matrix products: {100 * dense_us / total:.0f} % of the step's operator time, "
+          f"{flops / dense_us / 1e3:.1f} GFLOP/s")
+    print(f"{'operator':<28}{'share':>7}{'calls/it':>10}  input shapes")
+    shaped = sorted(prof.key_averages(group_by_input_shape=True), key=lambda e: -e.self_cpu_time_total)
+    for e in shaped[:args.top]:
+        print(f"{e.key:<28}{100 * e.self_cpu_time_total / total:6.1f}%{e.count / 5:10.0f}  {e.input_shapes}")
+
+
+if __name__ == "__main__":
+    main()
