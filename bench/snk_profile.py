@@ -1,7 +1,7 @@
 """Where one fast-mode SNK iteration spends its time, operator by operator (torch profiler).
 
     SNK_BENCH_DATA=DATA python bench/snk_profile.py [--dataset faust] [--pair tr_reg_012,tr_reg_034] [--split train]
-        [--threads 1] [--warmup 3] [--iterations 10] [--top 15]
+        [--threads 1] [--warmup 3] [--iterations 10] [--top 15] [--set KEY=VALUE ...]
 
 Builds the `snk` defaults' copies and networks for one pair, runs `--warmup` training steps, times
 `--iterations` more, then profiles five: the share of the step in dense matrix products (mm, addmm,
@@ -21,7 +21,7 @@ def main() -> None:
     from torch.profiler import ProfilerActivity, profile
 
     from eval import datasets as ds
-    from eval.matchers import resolve_config
+    from eval.matchers import parse_value, resolve_config
     from protocols import get_protocol
     from snk.matcher import coarse_copy, pair_arrays
     from snk.optimize import SNKNets, Timers, adam, forward, shape_tensors
@@ -34,11 +34,12 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--top", type=int, default=15)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE", help="an `snk` option")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     entry, root = get_protocol(args.dataset), ds.data_root()
     a, b = args.pair.split(",")
-    cfg = resolve_config("snk", {})
+    cfg = resolve_config("snk", {k: parse_value(v) for k, v in (kv.split("=", 1) for kv in args.sets)})
     copies = [coarse_copy(ds.load_shape(entry, root, name), cfg["coarse_verts"]) for name in (a, b)]
     device, dtype = torch.device("cpu"), torch.float32
     t1, t2 = (shape_tensors(pair_arrays(c, cfg), cfg, device, dtype) for c in copies)
