@@ -6,8 +6,12 @@ import os
 import shutil
 from pathlib import Path
 
-import numpy as np
-import pytest
+if os.environ.get("PYTEST_XDIST_WORKER"):  # one worker a core: no worker runs BLAS or torch on several threads
+    for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402  (after the thread counts, which BLAS reads when it loads)
+import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session", autouse=True)
