@@ -34,7 +34,8 @@ def child(coarse: int, iterations: int) -> None:
     entry, root = get_protocol("fixture"), ds.data_root()
     pair = ds.all_pairs(entry, root)[0][0]
     s1, s2 = (coarse_copy(ds.load_shape(entry, root, n), coarse) for n in (pair.shape1, pair.shape2))
-    cfg = resolve_config("snk-faithful", {"patience": 10**9})
+    # the fit runs on cfg["threads"] whatever the process has: the variant's thread count goes there
+    cfg = resolve_config("snk-faithful", {"patience": 10**9, "threads": torch.get_num_threads()})
     a1, a2 = pair_arrays(s1, cfg), pair_arrays(s2, cfg)
     fit_pair(a1, a2, {**cfg, "iterations": 2}, progress=False)  # warm-up
     t = time.perf_counter()
