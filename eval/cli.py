@@ -353,10 +353,11 @@ def prepare(dataset, output, target_verts, jobs, data_root):
               help="The shipped folder to write (runs.jsonl, pairs.csv.gz), e.g. results/ in the repository.")
 @click.option("--dataset", "-d", "dsets", multiple=True, help="Only runs on these datasets (default: all).")
 @click.option("--method", "-m", "labels", multiple=True, help="Only runs with these labels, as reports name them.")
+@click.option("--split", "splits", multiple=True, help="Only runs on these splits (test, train; default: all).")
 @click.option("--pairs-of", default=None, metavar="LABEL",
               help="Only the pairs the run LABEL has finished, in every run of its dataset (as report --pairs-of).")
 @DATA_ROOT
-def export(results, output, dsets, labels, pairs_of, data_root):
+def export(results, output, dsets, labels, splits, pairs_of, data_root):
     """Write the per-pair records of stored runs (no arrays) as compact text: a folder that `report
     --results` reads on a clone without data or results (each run's median and curves computed here)."""
     from protocols import get_protocol
@@ -367,7 +368,8 @@ def export(results, output, dsets, labels, pairs_of, data_root):
 
     names = {get_protocol(d)["name"] for d in dsets}
     runs = [r for r in read_runs(results_root(results)) if r.rows and not r.shipped
-            and (not names or r.spec["dataset"] in names) and (not labels or run_label(r.spec) in labels)]
+            and (not names or r.spec["dataset"] in names) and (not labels or run_label(r.spec) in labels)
+            and (not splits or r.spec.get("split", "test") in splits)]
     if pairs_of:
         ref = pairs_finished_by(runs, pairs_of)
         runs = [r.only(ref[run_dataset_label(r.spec)]) for r in runs if run_dataset_label(r.spec) in ref]

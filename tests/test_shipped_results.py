@@ -63,6 +63,9 @@ def test_export_selects_runs_and_says_when_none_matches(tmp_path):
     result = CliRunner().invoke(main, ["export", "--results", str(res), "-o", str(shipped), "-m", "zoomout"])
     assert result.exit_code != 0 and "no stored run matches" in result.output
     assert "wrote 1 runs, 2 pair records" in _invoke("export", "--results", str(res), "-o", str(shipped), "-m", "nn-xyz")
+    result = CliRunner().invoke(main, ["export", "--results", str(res), "-o", str(shipped), "--split", "train"])
+    assert result.exit_code != 0 and "no stored run matches" in result.output  # the run is on the test split
+    assert "wrote 1 runs" in _invoke("export", "--results", str(res), "-o", str(shipped), "--split", "test")
 
 
 BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --heading-level 3 -->"  # as bench/readme_tables.py
