@@ -6,7 +6,8 @@ import os
 import shutil
 from pathlib import Path
 
-if os.environ.get("PYTEST_XDIST_WORKER"):  # one worker a core: no worker runs BLAS or torch on several threads
+XDIST_WORKER = os.environ.get("PYTEST_XDIST_WORKER")  # set in each pytest-xdist worker (gw0, gw1, ...)
+if XDIST_WORKER:  # one worker a core: no worker runs BLAS or torch on several threads
     for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(_var, "1")
 
@@ -19,7 +20,7 @@ def isolated_cache(tmp_path_factory):
     """Tests never read or write the user's cache unless SNK_BENCH_TEST_CACHE names one to reuse. Under
     pytest-xdist the workers of one session share it (its files are written atomically, by content key)."""
     base = tmp_path_factory.getbasetemp()
-    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # xdist: the session's folder
+    shared = base.parent if XDIST_WORKER else base  # xdist: the session's folder, above the workers' own
     path = os.environ.get("SNK_BENCH_TEST_CACHE") or str(shared / "cache")
     Path(path).mkdir(parents=True, exist_ok=True)
     old = os.environ.get("SNK_BENCH_CACHE")

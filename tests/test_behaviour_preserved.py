@@ -59,16 +59,21 @@ def report_table(results: Path) -> str:
     return "\n".join(lines)
 
 
+def recorded(results: Path) -> dict:
+    """What is compared of a results folder: its rows' figures and its report."""
+    return {"rows": stored_rows(results), "report": report_table(results)}
+
+
 def synthetic_job(results: Path) -> dict:
     run_cli(["run", RESULTS_FLAG, str(results)])
-    return {"rows": stored_rows(results), "report": report_table(results)}
+    return recorded(results)
 
 
 def fixture_job(results: Path, data: Path) -> dict:
     for method in ("zoomout", "wks"):
         run_cli(["run", "-d", "fixture", "-m", method, RESULTS_FLAG, str(results), "--no-plot",
                  "--data-root", str(data)])
-    return {"rows": stored_rows(results), "report": report_table(results)}
+    return recorded(results)
 
 
 def differences(got: dict, want: dict) -> list[str]:
@@ -96,8 +101,7 @@ def differences(got: dict, want: dict) -> list[str]:
 
 def test_synthetic_default_job_is_unchanged(default_job, monkeypatch):
     monkeypatch.delenv("SNK_BENCH_DATA", raising=False)
-    results = default_job[0]  # `run --results DIR`, as synthetic_job runs it for --record
-    got = {"rows": stored_rows(results), "report": report_table(results)}
+    got = recorded(default_job[0])  # `run --results DIR`, as synthetic_job runs it for --record
     assert differences(got, json.loads(EXPECTED.read_text())["synthetic"]) == []
 
 
