@@ -53,17 +53,52 @@ def fm_to_p2p(C12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray) -> np.nda
     return nn_query(evecs1[:, :k1] @ C12.T, evecs2[:, :k2])
 
 
+def farthest_points(verts: np.ndarray, n: int, start: int = 0) -> np.ndarray:
+    """n vertex indices spread evenly over the shape: Euclidean farthest-point sampling from `start`
+    (all vertices, in order, when the shape has no more than n)."""
+    if n >= len(verts):
+        return np.arange(len(verts))
+    picked = np.empty(n, dtype=np.int64)
+    picked[0] = start
+    dist = np.linalg.norm(verts - verts[start], axis=1)
+    for i in range(1, n):
+        picked[i] = nxt = int(np.argmax(dist))
+        np.minimum(dist, np.linalg.norm(verts - verts[nxt], axis=1), out=dist)
+    return picked
+
+
 def zoomout(C12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: np.ndarray,
-            k_final: int = 128, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Spectral upsampling (Melzi et al. 2019) from C12's size to k_final; returns (C12, p2p_21)."""
+            k_final: int = 128, step: int = 1, samples: tuple[np.ndarray, np.ndarray] | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Spectral upsampling (Melzi et al. 2019) from C12's size to k_final; returns (C12, p2p_21).
+
+    With `samples` = (S1, S2), vertex indices of each shape, the upsampling steps match only the samples
+    (S2 to S1, C12 a least-squares fit on them), the sub-sampled acceleration of the ZoomOut paper; the
+    returned map is still computed from the final C12 at full resolution.
+    """
     k = C12.shape[0]
     if k_final > min(evecs1.shape[1], evecs2.shape[1]):
         raise ValueError(f"ZoomOut to {k_final} needs {k_final} eigenvectors, have {evecs1.shape[1]} and {evecs2.shape[1]}")
+    if samples is not None:
+        E1, E2 = evecs1[samples[0]], evecs2[samples[1]]
+        while k < k_final:
+            p2p_21_sub = fm_to_p2p(C12, E1, E2)
+            k = min(k + step, k_final)
+            C12 = np.linalg.lstsq(E2[:, :k], E1[p2p_21_sub, :k], rcond=None)[0]
+        return C12, fm_to_p2p(C12, evecs1, evecs2)
     while k < k_final:
         p2p_21 = fm_to_p2p(C12, evecs1, evecs2)
         k = min(k + step, k_final)
         C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
     return C12, fm_to_p2p(C12, evecs1, evecs2)
+
+
+def zoomout_samples(shape1, shape2, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The `samples` argument of `zoomout` for n samples a shape (None, full resolution, for n = 0 or
+    where neither shape has more than n vertices)."""
+    if not n or max(shape1.n, shape2.n) <= n:
+        return None
+    return farthest_points(shape1.verts_unit, n), farthest_points(shape2.verts_unit, n)
 
 
 def multiplication_operator(f: np.ndarray, evecs: np.ndarray, mass: np.ndarray) -> np.ndarray:
@@ -117,12 +152,14 @@ def fit_descriptor_fmap(descr1: np.ndarray, descr2: np.ndarray,
                         evals1: np.ndarray, evecs1: np.ndarray, mass1: np.ndarray,
                         evals2: np.ndarray, evecs2: np.ndarray, mass2: np.ndarray,
                         w_descr: float = 1.0, w_lap: float = 1e-2, w_dcomm: float = 1e-1,
-                        w_orient: float = 0.0, orient_ops: tuple | None = None) -> np.ndarray:
+                        w_orient: float = 0.0, orient_ops: tuple | None = None,
+                        mult_ops: tuple | None = None) -> np.ndarray:
     """C12 minimising descriptor preservation + Laplacian, descriptor and (optionally) orientation commutativity.
 
     Every term is quadratic in C12, so the minimum is one (k1 k2)-sized linear solve. Each term is
     scaled by the mean diagonal of its Hessian, so the weights compare terms of equal size.
-    `orient_ops` = (list of k1 x k1, list of k2 x k2) orientation operators, one per descriptor.
+    `orient_ops` = (list of k1 x k1, list of k2 x k2) orientation operators, one per descriptor;
+    `mult_ops` the same for the descriptors' multiplication operators (computed here when not given).
     """
     k1, k2 = evecs1.shape[1], evecs2.shape[1]
     dim = k1 * k2
@@ -135,8 +172,10 @@ def fit_descriptor_fmap(descr1: np.ndarray, descr2: np.ndarray,
     rhs = (w_descr / scale) * (B @ A.T).ravel()
     lap = np.square(evals1[None, :] - evals2[:, None]).ravel()
     H[np.diag_indices_from(H)] += (w_lap / lap.mean()) * lap
-    terms = [(w_dcomm, [(multiplication_operator(f1, evecs1, mass1), multiplication_operator(f2, evecs2, mass2))
-                        for f1, f2 in zip(descr1.T, descr2.T)] if w_dcomm else [])]
+    if w_dcomm and mult_ops is None:
+        mult_ops = ([multiplication_operator(f, evecs1, mass1) for f in descr1.T],
+                    [multiplication_operator(f, evecs2, mass2) for f in descr2.T])
+    terms = [(w_dcomm, list(zip(*mult_ops)) if w_dcomm else [])]
     if w_orient:
         terms.append((w_orient, list(zip(*orient_ops))))
     for w, ops in terms:

@@ -2,23 +2,30 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 from scipy.spatial import cKDTree
+
+from eval.cache import cached, content_key
 
 from eval.matchers import register, run_matcher, resolve_config
 
 from .descriptors import hks, normalise, wks
-from .fmaps import fit_descriptor_fmap, fm_to_p2p, orientation_operators, p2p_to_fm, zoomout
+from .fmaps import (fit_descriptor_fmap, fm_to_p2p, multiplication_operator, orientation_operators, p2p_to_fm,
+                    zoomout, zoomout_samples)
 from .symmetry import direct_map
 
 # Weights as in pyfmaps' README quick start (orientation term on: descriptors alone cannot tell left
 # from right); on 12 FAUST_r training pairs they gave 11.5 after ZoomOut against 20.2 with no
 # orientation term and 12.0 with w_lap = w_orient = 0.1 (docs/experiments.md). `mirror_check`
 # replaces a reversed map by the direct one (baselines.symmetry); `w_orient_symmetry` weighs the
-# orientation-reversing term of the target's self-map there.
+# orientation-reversing term of the target's self-map there; `mirror_samples` is the number of
+# farthest points a shape the check's short ZoomOut steps run on (on 20 FAUST_r and SCAPE_r training
+# pairs the same decisions as at full resolution, orientation scores within 0.01, half the time).
 DESCRIPTOR_DEFAULTS = {"k": 30, "k_descr": 100, "n_descr": 100, "descr_step": 2,
                        "w_descr": 1.0, "w_lap": 0.1, "w_dcomm": 1.0, "w_orient": 1.0,
-                       "mirror_check": True, "w_orient_symmetry": 5.0}
+                       "mirror_check": True, "w_orient_symmetry": 5.0, "mirror_samples": 1000}
 
 
 def descriptors_of(shape, cfg: dict, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -30,19 +37,37 @@ def descriptors_of(shape, cfg: dict, kind: str) -> tuple[np.ndarray, np.ndarray,
     return evals, evecs, mass, d
 
 
+def shape_operators(shape, cfg: dict, kind: str) -> dict:
+    """The per-shape parts of the descriptor fmap energy: descriptors and, in the reduced basis of k
+    eigenfunctions, their orientation and multiplication operators (p x k x k each). Cached per shape
+    and settings, since every shape serves many pairs."""
+    settings = {key: cfg[key] for key in ("k", "k_descr", "n_descr", "descr_step")}
+    key = shape.key + "-" + content_key(extra=json.dumps({**settings, "kind": kind}, sort_keys=True))
+    k = cfg["k"]
+
+    def compute():
+        evals, evecs, mass, d = descriptors_of(shape, cfg, kind)
+        ev = evecs[:, :k]
+        return {"descr": d, "orient": np.stack(orientation_operators(d, ev, shape.verts_unit, shape.faces)),
+                "mult": np.stack([multiplication_operator(f, ev, mass) for f in d.T])}
+
+    p = len(range(0, cfg["n_descr"], cfg["descr_step"]))
+    arrays = cached("descriptor-operators", key, compute,
+                    expect={"descr": (shape.n, p), "orient": (p, k, k), "mult": (p, k, k)})[0]
+    return arrays
+
+
 def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     """Functional map from descriptor preservation and commutativity, point map by nearest neighbour;
     with `mirror_check`, a reversed map is replaced by the direct one."""
     k = cfg["k"]
-    evals1, evecs1, mass1, d1 = descriptors_of(shape1, cfg, kind)
-    evals2, evecs2, mass2, d2 = descriptors_of(shape2, cfg, kind)
-    orient_ops = None
-    if cfg["w_orient"]:
-        orient_ops = tuple(orientation_operators(d, ev[:, :k], s.verts_unit, s.faces)
-                           for s, d, ev in ((shape1, d1, evecs1), (shape2, d2, evecs2)))
-    C12 = fit_descriptor_fmap(d1, d2, evals1[:k], evecs1[:, :k], mass1, evals2[:k], evecs2[:, :k], mass2,
-                              w_descr=cfg["w_descr"], w_lap=cfg["w_lap"], w_dcomm=cfg["w_dcomm"],
-                              w_orient=cfg["w_orient"], orient_ops=orient_ops)
+    ops1, ops2 = shape_operators(shape1, cfg, kind), shape_operators(shape2, cfg, kind)
+    evals1, evecs1, mass1 = shape1.spectral(max(k, cfg["k_descr"]))
+    evals2, evecs2, mass2 = shape2.spectral(max(k, cfg["k_descr"]))
+    C12 = fit_descriptor_fmap(ops1["descr"], ops2["descr"], evals1[:k], evecs1[:, :k], mass1, evals2[:k], evecs2[:, :k],
+                              mass2, w_descr=cfg["w_descr"], w_lap=cfg["w_lap"], w_dcomm=cfg["w_dcomm"],
+                              w_orient=cfg["w_orient"], orient_ops=(list(ops1["orient"]), list(ops2["orient"])),
+                              mult_ops=(list(ops1["mult"]), list(ops2["mult"])))
     p2p_21 = fm_to_p2p(C12, evecs1, evecs2)
     if not cfg["mirror_check"]:
         return {"p2p_21": p2p_21, "C12": C12}
@@ -62,15 +87,17 @@ def match_hks(shape1, shape2, cfg):
     return descriptor_fmap(shape1, shape2, cfg, "hks")
 
 
-@register("zoomout", {"start": "wks", "k_init": 30, "k_final": 128, "step": 1},
-          "ZoomOut spectral upsampling 30 -> 128 from another matcher's point map (default: wks)")
+@register("zoomout", {"start": "wks", "k_init": 30, "k_final": 128, "step": 1, "samples": 2000},
+          "ZoomOut spectral upsampling 30 -> 128 from another matcher's point map (default: wks); "
+          "samples=N runs the steps on N farthest points a shape (0: every vertex)")
 def match_zoomout(shape1, shape2, cfg):
     start = run_matcher(cfg["start"], shape1, shape2, resolve_config(cfg["start"]))
     evals1, evecs1, mass1 = shape1.spectral(cfg["k_final"])
     evals2, evecs2, mass2 = shape2.spectral(cfg["k_final"])
     k0 = cfg["k_init"]
     C12_init = p2p_to_fm(start["p2p_21"], evecs1[:, :k0], evecs2[:, :k0], mass2)
-    C12, p2p_21 = zoomout(C12_init, evecs1, evecs2, mass2, k_final=cfg["k_final"], step=cfg["step"])
+    C12, p2p_21 = zoomout(C12_init, evecs1, evecs2, mass2, k_final=cfg["k_final"], step=cfg["step"],
+                          samples=zoomout_samples(shape1, shape2, cfg["samples"]))
     return {"p2p_21": p2p_21, "C12": C12, "info": {f"start_{k}": v for k, v in start.get("info", {}).items()}}
 
 

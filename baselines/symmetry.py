@@ -17,7 +17,7 @@ import numpy as np
 from eval.cache import cached, content_key
 from eval.diagnostics import orientation_score
 
-from .fmaps import fit_descriptor_fmap, fm_to_p2p, orientation_operators, p2p_to_fm, zoomout
+from .fmaps import fit_descriptor_fmap, fm_to_p2p, orientation_operators, p2p_to_fm, zoomout, zoomout_samples
 
 # A self-map counts as the shape's symmetry when it reverses orientation and moves points (a map close
 # to the identity is the fmap solve failing to leave it).
@@ -25,12 +25,15 @@ SYMMETRY_MAX_ORIENTATION = 0.3
 SYMMETRY_MIN_MOVED = 0.1  # mean displacement in units of sqrt(area)
 
 
-def short_zoomout(p2p_21: np.ndarray, shape1, shape2, k0: int = 30, k1: int = 60, step: int = 3) -> np.ndarray:
-    """A cheap ZoomOut (k0 -> k1) that smooths a noisy map enough to judge its orientation."""
+def short_zoomout(p2p_21: np.ndarray, shape1, shape2, k0: int = 30, k1: int = 60, step: int = 3,
+                  samples: int = 0) -> np.ndarray:
+    """A cheap ZoomOut (k0 -> k1) that smooths a noisy map enough to judge its orientation; with
+    `samples`, its steps run on that many farthest points a shape."""
     _, evecs1, _ = shape1.spectral(k1)
     _, evecs2, mass2 = shape2.spectral(k1)
     C12 = p2p_to_fm(p2p_21, evecs1[:, :k0], evecs2[:, :k0], mass2)
-    return zoomout(C12, evecs1, evecs2, mass2, k_final=k1, step=step)[1]
+    return zoomout(C12, evecs1, evecs2, mass2, k_final=k1, step=step,
+                   samples=zoomout_samples(shape1, shape2, samples))[1]
 
 
 def self_symmetry(shape, descriptors, cfg: dict) -> dict:
@@ -62,7 +65,7 @@ def self_symmetry(shape, descriptors, cfg: dict) -> dict:
 def direct_map(p2p_21: np.ndarray, shape1, shape2, descriptors, cfg: dict) -> tuple[np.ndarray, np.ndarray, dict]:
     """(map, its short-ZoomOut refinement, info): the map as given when it keeps orientation, else the
     better-oriented of it and its composition with the target's symmetry."""
-    refined = short_zoomout(p2p_21, shape1, shape2)
+    refined = short_zoomout(p2p_21, shape1, shape2, samples=cfg.get("mirror_samples", 0))
     score = orientation_score(refined, shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     info = {"orientation": score, "mirror_corrected": False}
     if score >= 0.5:
@@ -72,7 +75,7 @@ def direct_map(p2p_21: np.ndarray, shape1, shape2, descriptors, cfg: dict) -> tu
     if not sym["ok"]:
         return p2p_21, refined, info
     flipped = sym["p2p_11"][p2p_21]
-    flipped_refined = short_zoomout(flipped, shape1, shape2)
+    flipped_refined = short_zoomout(flipped, shape1, shape2, samples=cfg.get("mirror_samples", 0))
     flipped_score = orientation_score(flipped_refined, shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     info["orientation_mirrored"] = flipped_score
     if flipped_score > score:

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from baselines.descriptors import hks, wks
-from baselines.fmaps import fm_to_p2p, p2p_to_fm, zoomout
+from baselines.fmaps import fm_to_p2p, p2p_to_fm, zoomout, zoomout_samples
 from eval.align import DEFAULT_POSE_CONTEST
 from eval.matchers import register
 from eval.shapes import Shape, decimate
@@ -30,7 +30,7 @@ SNK_DEFAULTS = {
     "tau": 0.07, "similarity": "cosine", "reduction": "sum",
     "w_mse": 1.0, "w_fmap": 1.0, "w_cycle": 1.0, "w_primo": 1.0, "w_arap": 0.0, "primo_h": 0.02,
     "dropout": True, "features": "xyz", "encoder": "diffusionnet", "decoder": "prism", "recon_loss": "mse",
-    "output_start": "nn", "zoomout_final": 128,
+    "output_start": "nn", "zoomout_final": 128, "zoomout_samples": 0,
     "device": "cpu", "dtype": "float32", "threads": 1, "align": "protocol", "align_prior": "protocol", "pose_contest": DEFAULT_POSE_CONTEST,
 }
 
@@ -53,7 +53,8 @@ ABLATIONS = {
 # Fast mode: the same networks and losses on ~coarse_verts-vertex copies, 300 iterations, and the
 # ground-truth-free rigid alignment everywhere; each choice measured on FAUST_r training pairs
 # (README "Fast SNK").
-FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 500, "lift_k": 4, "iterations": 300, "align": "auto"}
+FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 500, "lift_k": 4, "iterations": 300, "align": "auto",
+                 "zoomout_samples": 2000}
 
 N_INPUT_DESCR = 16
 
@@ -119,7 +120,8 @@ def output_map(shape1, shape2, c1, c2, X3c: np.ndarray, C12c: np.ndarray, cfg: d
         _, evecs1, _ = shape1.spectral(max(cfg["zoomout_final"], k))
         _, evecs2, mass2 = shape2.spectral(max(cfg["zoomout_final"], k))
         C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
-        _, p2p_21 = zoomout(C12, evecs1, evecs2, mass2, k_final=cfg["zoomout_final"])
+        _, p2p_21 = zoomout(C12, evecs1, evecs2, mass2, k_final=cfg["zoomout_final"],
+                            samples=zoomout_samples(shape1, shape2, cfg.get("zoomout_samples", 0)))
     return p2p_21, X3
 
 

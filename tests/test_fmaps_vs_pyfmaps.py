@@ -66,6 +66,46 @@ def test_zoomout_matches_pyfmaps_on_faust_fixture(data_root):
     np.testing.assert_allclose(C_ours, C_theirs, atol=1e-8)
 
 
+@pytest.mark.data
+def test_sampled_zoomout_matches_pyfmaps_subsample_and_stays_near_the_full_one(data_root):
+    """The sub-sampled steps are pyfmaps' `subsample` variant (least squares on the samples, the final
+    map at full resolution), and on the fixture pair land close to the full-resolution ZoomOut."""
+    from eval import datasets as ds
+    from eval.matchers import resolve_config, run_matcher
+    from eval.metrics import pair_errors
+    from protocols import get_protocol
+
+    entry = get_protocol("fixture")
+    s1, s2 = (ds.load_shape(entry, data_root, n) for n in ("tr_reg_082", "tr_reg_096"))
+    _, E1, M1 = s1.spectral(128)
+    _, E2, M2 = s2.spectral(128)
+    start = run_matcher("wks", s1, s2, resolve_config("wks"))["p2p_21"]
+    C0 = fmaps.p2p_to_fm(start, E1[:, :30], E2[:, :30], M2)
+    samples = fmaps.zoomout_samples(s1, s2, 2000)
+    assert [len(np.unique(s)) for s in samples] == [2000, 2000]
+    C_ours, p2p_ours = fmaps.zoomout(C0, E1, E2, M2, 128, 1, samples=samples)
+    C_theirs, p2p_theirs = zoomout_refine(C0, E1, E2, nit=98, step=1, subsample=samples, return_p2p=True, n_jobs=1)
+    assert np.mean(p2p_ours == p2p_theirs) > 0.999
+    np.testing.assert_allclose(C_ours, C_theirs, atol=1e-6)
+    # against the full-resolution ZoomOut from the same start, scored on the truth
+    gt = ds.pair_truth(entry, data_root, ds.Pair("fixture", "tr_reg_082", "tr_reg_096", "tr_reg_082", "tr_reg_096"))
+    src, rows = s1.geodesics(ds.eval_sources(entry, data_root, "tr_reg_082"))
+    full = fmaps.zoomout(C0, E1, E2, M2, 128, 1)[1]
+    err_full, err_sampled = (100 * pair_errors(p, gt["idx1"], gt["idx2"], src, rows).mean() for p in (full, p2p_ours))
+    assert abs(err_sampled - err_full) < 0.3, (err_full, err_sampled)
+
+
+def test_farthest_points_spread_over_the_shape():
+    verts = Shape("blob_00", *make_shape("blob_00")[:2]).verts_unit
+    picked = fmaps.farthest_points(verts, 200)
+    assert len(np.unique(picked)) == 200 and picked[0] == 0
+    gaps = np.linalg.norm(verts[:, None] - verts[picked][None], axis=2).min(1)  # vertex to nearest sample
+    random = np.random.default_rng(0).choice(len(verts), 200, replace=False)
+    gaps_random = np.linalg.norm(verts[:, None] - verts[random][None], axis=2).min(1)
+    assert gaps.max() < 0.7 * gaps_random.max()  # covering radius: farthest points leave no large hole
+    np.testing.assert_array_equal(fmaps.farthest_points(verts, len(verts) + 5), np.arange(len(verts)))
+
+
 def test_descriptor_fit_is_the_minimum_of_its_energy(blob_pair):
     (ev1, E1, M1), (ev2, E2, M2) = blob_pair
     rng = np.random.default_rng(3)
