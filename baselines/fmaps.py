@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import solve_triangular
 
 from snk.geometry import face_normals_areas
 
@@ -58,12 +59,14 @@ def farthest_points(verts: np.ndarray, n: int, start: int = 0) -> np.ndarray:
     (all vertices, in order, when the shape has no more than n)."""
     if n >= len(verts):
         return np.arange(len(verts))
+    verts = np.asarray(verts, dtype=np.float64)
+    sq = np.einsum("ij,ij->i", verts, verts)
     picked = np.empty(n, dtype=np.int64)
-    picked[0] = start
-    dist = np.linalg.norm(verts - verts[start], axis=1)
-    for i in range(1, n):
+    picked[0] = nxt = start
+    dist = np.full(len(verts), np.inf)
+    for i in range(1, n):  # squared distances to the nearest pick so far
+        np.minimum(dist, sq + sq[nxt] - 2.0 * (verts @ verts[nxt]), out=dist)
         picked[i] = nxt = int(np.argmax(dist))
-        np.minimum(dist, np.linalg.norm(verts - verts[nxt], axis=1), out=dist)
     return picked
 
 
@@ -81,10 +84,11 @@ def zoomout(C12: np.ndarray, evecs1: np.ndarray, evecs2: np.ndarray, mass2: np.n
         raise ValueError(f"ZoomOut to {k_final} needs {k_final} eigenvectors, have {evecs1.shape[1]} and {evecs2.shape[1]}")
     if samples is not None:
         E1, E2 = evecs1[samples[0]], evecs2[samples[1]]
+        Q, R = np.linalg.qr(E2[:, :k_final])  # the leading k columns of Q, R are the QR of E2[:, :k]
         while k < k_final:
             p2p_21_sub = fm_to_p2p(C12, E1, E2)
             k = min(k + step, k_final)
-            C12 = np.linalg.lstsq(E2[:, :k], E1[p2p_21_sub, :k], rcond=None)[0]
+            C12 = solve_triangular(R[:k, :k], Q[:, :k].T @ E1[p2p_21_sub, :k])  # least squares on the samples
         return C12, fm_to_p2p(C12, evecs1, evecs2)
     while k < k_final:
         p2p_21 = fm_to_p2p(C12, evecs1, evecs2)
@@ -98,7 +102,13 @@ def zoomout_samples(shape1, shape2, n: int) -> tuple[np.ndarray, np.ndarray] | N
     where neither shape has more than n vertices)."""
     if not n or max(shape1.n, shape2.n) <= n:
         return None
-    return farthest_points(shape1.verts_unit, n), farthest_points(shape2.verts_unit, n)
+    from eval.cache import cached
+
+    def of(shape):  # cached per shape: each serves many pairs
+        return cached("farthest-points", f"{shape.key}-{n}", lambda: {"idx": farthest_points(shape.verts_unit, n)},
+                      expect={"idx": (min(n, shape.n),)})[0]["idx"].astype(np.int64)
+
+    return of(shape1), of(shape2)
 
 
 def multiplication_operator(f: np.ndarray, evecs: np.ndarray, mass: np.ndarray) -> np.ndarray:
