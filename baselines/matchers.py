@@ -77,19 +77,26 @@ def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     return {"p2p_21": p2p_21, "C12": C12, "info": info, "arrays": {"p2p_21_refined": refined}}
 
 
-@register("wks", DESCRIPTOR_DEFAULTS, "WKS descriptor functional map (k=30), point map by nearest neighbour")
+# Runs stored before `mirror_samples` existed ran the mirror check's short ZoomOut on every vertex.
+DESCRIPTOR_BEFORE_OPTION = {"mirror_samples": 0}
+
+
+@register("wks", DESCRIPTOR_DEFAULTS, "WKS descriptor functional map (k=30), point map by nearest neighbour",
+          before_option=DESCRIPTOR_BEFORE_OPTION)
 def match_wks(shape1, shape2, cfg):
     return descriptor_fmap(shape1, shape2, cfg, "wks")
 
 
-@register("hks", DESCRIPTOR_DEFAULTS, "HKS descriptor functional map (k=30), point map by nearest neighbour")
+@register("hks", DESCRIPTOR_DEFAULTS, "HKS descriptor functional map (k=30), point map by nearest neighbour",
+          before_option=DESCRIPTOR_BEFORE_OPTION)
 def match_hks(shape1, shape2, cfg):
     return descriptor_fmap(shape1, shape2, cfg, "hks")
 
 
 @register("zoomout", {"start": "wks", "k_init": 30, "k_final": 128, "step": 1, "samples": 2000},
           "ZoomOut spectral upsampling 30 -> 128 from another matcher's point map (default: wks); "
-          "samples=N runs the steps on N farthest points a shape (0: every vertex)")
+          "samples=N runs the steps on N farthest points a shape (0: every vertex)",
+          before_option={"samples": 0})  # runs stored before the option ran every step on every vertex
 def match_zoomout(shape1, shape2, cfg):
     start = run_matcher(cfg["start"], shape1, shape2, resolve_config(cfg["start"]))
     evals1, evecs1, mass1 = shape1.spectral(cfg["k_final"])
@@ -97,7 +104,7 @@ def match_zoomout(shape1, shape2, cfg):
     k0 = cfg["k_init"]
     C12_init = p2p_to_fm(start["p2p_21"], evecs1[:, :k0], evecs2[:, :k0], mass2)
     C12, p2p_21 = zoomout(C12_init, evecs1, evecs2, mass2, k_final=cfg["k_final"], step=cfg["step"],
-                          samples=zoomout_samples(shape1, shape2, cfg["samples"]))
+                          samples=zoomout_samples(shape1, shape2, cfg.get("samples", 0)))
     return {"p2p_21": p2p_21, "C12": C12, "info": {f"start_{k}": v for k, v in start.get("info", {}).items()}}
 
 

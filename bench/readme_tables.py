@@ -4,7 +4,8 @@
     python bench/readme_tables.py [--results results]
 
 README.md: the block between its generated-tables markers, `snk-bench report --results results
---no-quoted --heading-level 3`. docs/results.md: a short header, the full report with the quoted rows
+--no-quoted --no-details --heading-level 3` (the leaderboard; the table of every run is on the page).
+docs/results.md: a short header, the full report with the quoted rows
 of the SNK paper and of later papers, and the cumulative curves of every dataset (docs/figures/).
 """
 
@@ -16,7 +17,7 @@ import shutil
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --heading-level 3 -->"
+BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --no-details --heading-level 3 -->"
 END = "<!-- end of tables -->"
 PAGE_HEAD = """# Results
 
@@ -37,7 +38,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--results", default=str(REPO / "results"))
     args = ap.parse_args()
-    block = render(Path(args.results), "md", with_quoted=False, heading_level=3).strip()
+    block = render(Path(args.results), "md", with_quoted=False, heading_level=3, with_details=False).strip()
     readme = REPO / "README.md"
     text = readme.read_text()
     pattern = re.escape(BEGIN) + r"\n.*?" + re.escape(END)

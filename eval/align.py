@@ -23,6 +23,9 @@ import numpy as np
 
 ALIGN_MODES = ("none", "oracle", "wks", "auto")
 WKS_MODES = ("wks", "auto")  # the modes that run the `wks` matcher (a helper of the run)
+# The pose hypotheses keep the mirror check's short ZoomOut on every vertex: on 1000 samples a FAUST_r
+# training pair (tr_reg_035/053) got a far fit scored close enough to the stored pose to start a contest.
+ALIGN_WKS = {"mirror_samples": 0}
 ALIGN_PRIORS = ("protocol", "upright", "none")
 UPRIGHT_MARGIN = 0.9  # chosen on FAUST_r and SCAPE_r training pairs (bench/align_check.py, docs/experiments.md)
 UPRIGHT_ANGLE = 45.0
@@ -153,7 +156,7 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
         raise ValueError(f"unknown alignment {mode!r}; choose from {', '.join(ALIGN_MODES)}")
     from .matchers import resolve_config, run_matcher
 
-    out = run_matcher("wks", shape1, shape2, resolve_config("wks"))
+    out = run_matcher("wks", shape1, shape2, resolve_config("wks", ALIGN_WKS))
     x1, x2 = shape1.verts_unit, shape2.verts_unit
     if mode == "wks":
         R = trimmed_rotation(x2, x1[out["p2p_21"]])

@@ -248,8 +248,9 @@ def methods():
                    "finished: methods on the same pairs while one is still running. Not for html.")
 @click.option("--heading-level", type=click.IntRange(1, 6), default=2, show_default=True,
               help="md: level of the report's headings (3 to paste it under a section of your own).")
+@click.option("--no-details", is_flag=True, help="md, tex: the leaderboard only, without the table of every run.")
 @DATA_ROOT
-def report(fmt, output, results, no_quoted, no_gallery, pairs_of, heading_level, data_root):
+def report(fmt, output, results, no_quoted, no_gallery, pairs_of, heading_level, no_details, data_root):
     """Leaderboard from stored rows only: methods x datasets, with quoted published rows marked as quoted."""
     from .store import results_root
 
@@ -265,7 +266,8 @@ def report(fmt, output, results, no_quoted, no_gallery, pairs_of, heading_level,
     from reports.tables import render
 
     try:
-        text = render(root, fmt, with_quoted=not no_quoted, pairs_of=pairs_of, heading_level=heading_level)
+        text = render(root, fmt, with_quoted=not no_quoted, pairs_of=pairs_of, heading_level=heading_level,
+                      with_details=not no_details)
     except ValueError as exc:
         raise click.ClickException(str(exc)) from None
     if output:

@@ -50,15 +50,18 @@ class MatchContext:
         return self.scratch / name
 
 
-def register(name: str, defaults: dict, description: str = "", kind: str = "ours") -> Callable:
+def register(name: str, defaults: dict, description: str = "", kind: str = "ours",
+             before_option: dict | None = None) -> Callable:
     """`kind`: "ours" for this project's implementations, "peer" for wrapped outside implementations,
-    "imported" for maps made elsewhere (eval.score)."""
+    "imported" for maps made elsewhere (eval.score). `before_option`: for options added after runs
+    were stored, the value a configuration without the key ran with (reports label such runs by it)."""
     def deco(fn: Callable) -> Callable:
         known = MATCHERS.get(name)
         if known is not None and (known["fn"].__module__, known["fn"].__qualname__) != (fn.__module__, fn.__qualname__):
             raise ValueError(f"method name {name!r} is taken (by {known['fn'].__module__}.{known['fn'].__qualname__})")
         MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description, "kind": kind,
-                          "takes_ctx": "ctx" in inspect.signature(fn).parameters}
+                          "takes_ctx": "ctx" in inspect.signature(fn).parameters,
+                          "before_option": dict(before_option or {})}
         return fn
     return deco
 

@@ -11,7 +11,7 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import ALIGN_RULES, DEFAULT_POSE_CONTEST, WKS_MODES, resolve_prior
+from .align import ALIGN_RULES, ALIGN_WKS, DEFAULT_POSE_CONTEST, WKS_MODES, resolve_prior
 from .matchers import plugin_entries, resolve_config
 
 
@@ -96,11 +96,11 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
 def helper_configs(cfg: dict) -> dict:
     """Configurations of the matchers a configuration calls (its ZoomOut start, the wks alignment), nested."""
     names = {cfg["start"]} if "start" in cfg else set()
-    if cfg.get("align") in WKS_MODES:
-        names.add("wks")
     out = {}
     for name in sorted(names):
         sub = resolve_config(name)
         out[name] = sub
         out.update(helper_configs(sub))
+    if cfg.get("align") in WKS_MODES:
+        out["wks (alignment)"] = resolve_config("wks", ALIGN_WKS)
     return out

@@ -27,16 +27,18 @@ def run_label(spec: dict) -> str:
     if spec["method"] == "imported":  # maps made elsewhere: the name they were scored under
         return f"{spec['config'].get('name') or 'maps'} (imported)"
     try:
-        defaults = dict(get_matcher(spec["method"])["defaults"])
+        entry = get_matcher(spec["method"])
     except KeyError:
-        defaults = {}
+        entry = {"defaults": {}, "before_option": {}}
+    defaults = dict(entry["defaults"])
+    config = {**entry.get("before_option", {}), **spec["config"]}  # a run from before an option: what it ran with
     if spec["config"].get("align") == "auto":
         try:
             defaults["align_prior"] = resolve_prior(defaults.get("align_prior", "protocol"), get_protocol(spec["dataset"]))
         except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
             pass
         defaults.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
-    diff = [f"{k}={v}" for k, v in sorted(spec["config"].items()) if defaults.get(k, object()) != v]
+    diff = [f"{k}={v}" for k, v in sorted(config.items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":
         label += f" ({spec['geodesic']} geodesics)"
@@ -237,7 +239,7 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
 
 
 def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str | None = None,
-           heading_level: int = 2) -> str:
+           heading_level: int = 2, with_details: bool = True) -> str:
     wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"), pairs_of=pairs_of)
     if pairs_of and not len(runs):
         raise ValueError(f"no stored run is labelled {pairs_of!r} (the leaderboard's method column names runs)")
@@ -250,8 +252,11 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
     cap = ("Mean geodesic error x100 (Princeton protocol, lower is better); quoted rows are the papers' numbers, not measured "
            "here (their SHREC19_r column is the literature's remeshed copy, shown beside our rebuilt one)")
     if fmt == "tex":
-        return to_latex(wide, cap) + "\n\n" + to_latex(det, "Measured runs: error, AUC, pairs evaluated, runtime")
+        return to_latex(wide, cap) + ("\n\n" + to_latex(det, "Measured runs: error, AUC, pairs evaluated, runtime")
+                                      if with_details else "")
     h = "#" * heading_level
+    if not with_details:
+        return f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n"
     return (f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n\n{h} Measured runs\n\n"
             f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "
             f"ci95: bootstrap over pairs when a run covers a sample; seconds per pair = preprocessing + matching."

@@ -163,7 +163,10 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
     return {"p2p_21": p2p_21, "C12": fit["C12"], "arrays": {"X3": X3.astype(np.float32)}, "info": info}
 
 
-register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~500-vertex copies, ZoomOut at full resolution")(match_snk)
+# Runs stored before `zoomout_samples` existed ran their final ZoomOut on every vertex.
+BEFORE_OPTION = {"zoomout_samples": 0}
+register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~500-vertex copies, final ZoomOut on "
+         "2000 points a shape", before_option=BEFORE_OPTION)(match_snk)
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100")(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution
-    register(_name, {**FAST_DEFAULTS, **_over}, _desc)(match_snk)
+    register(_name, {**FAST_DEFAULTS, **_over}, _desc, before_option=BEFORE_OPTION)(match_snk)

@@ -1,7 +1,8 @@
 """The refactors of the runner, store and reports must not change a single number: the default job
 (`snk-bench run`: zoomout on the synthetic set) and zoomout and wks on the FAUST_r fixture pair are run
 and their stored rows and report table compared with values recorded from the code before them
-(`tests/expected/behaviour.json`, recorded at commit 9f3271a).
+(`tests/expected/behaviour.json`, recorded at commit 9f3271a; re-recorded when ZoomOut's steps moved to
+2000 sampled points, which changed only the fixture pair's zoomout row: 2.27 -> 2.37).
 
 `python tests/test_behaviour_preserved.py --record [DATA]` writes that file anew from this checkout.
 """

@@ -1,6 +1,7 @@
 """CI's regression check on the FAUST_r fixture pair: errors must stay below bounds set from a measured run.
 
-Measured (heat geodesics, this code): zoomout 2.27, wks 6.57, nn-xyz 19.62 (mean error x100).
+Measured (heat geodesics, this code): zoomout 2.37 (2.27 with every ZoomOut step on every vertex),
+wks 6.57, nn-xyz 19.62 (mean error x100).
 """
 
 from __future__ import annotations

@@ -48,18 +48,25 @@ def test_zoomout_matches_pyfmaps_on_synthetic(blob_pair):
     np.testing.assert_allclose(C_ours, C_theirs, atol=1e-10)
 
 
-@pytest.mark.data
-def test_zoomout_matches_pyfmaps_on_faust_fixture(data_root):
+@pytest.fixture(scope="module")
+def fixture_start(data_root):
+    """The FAUST_r fixture pair, its eigenbases and the C12 (30 x 30) of its `wks` map: ZoomOut's start."""
     from eval import datasets as ds
     from eval.matchers import resolve_config, run_matcher
     from protocols import get_protocol
 
     entry = get_protocol("fixture")
     s1, s2 = (ds.load_shape(entry, data_root, n) for n in ("tr_reg_082", "tr_reg_096"))
-    _, E1, M1 = s1.spectral(128)
+    _, E1, _ = s1.spectral(128)
     _, E2, M2 = s2.spectral(128)
     start = run_matcher("wks", s1, s2, resolve_config("wks"))["p2p_21"]
-    C0 = fmaps.p2p_to_fm(start, E1[:, :30], E2[:, :30], M2)
+    return {"entry": entry, "s1": s1, "s2": s2, "E1": E1, "E2": E2, "M2": M2,
+            "C0": fmaps.p2p_to_fm(start, E1[:, :30], E2[:, :30], M2)}
+
+
+@pytest.mark.data
+def test_zoomout_matches_pyfmaps_on_faust_fixture(fixture_start):
+    E1, E2, M2, C0 = (fixture_start[k] for k in ("E1", "E2", "M2", "C0"))
     C_ours, p2p_ours = fmaps.zoomout(C0, E1, E2, M2, 128, 1)
     C_theirs, p2p_theirs = zoomout_refine(C0, E1, E2, nit=98, step=1, A2=sp.diags(M2), return_p2p=True, n_jobs=1)
     assert np.mean(p2p_ours == p2p_theirs) == 1.0
@@ -67,20 +74,13 @@ def test_zoomout_matches_pyfmaps_on_faust_fixture(data_root):
 
 
 @pytest.mark.data
-def test_sampled_zoomout_matches_pyfmaps_subsample_and_stays_near_the_full_one(data_root):
+def test_sampled_zoomout_matches_pyfmaps_subsample_and_stays_near_the_full_one(fixture_start, data_root):
     """The sub-sampled steps are pyfmaps' `subsample` variant (least squares on the samples, the final
     map at full resolution), and on the fixture pair land close to the full-resolution ZoomOut."""
     from eval import datasets as ds
-    from eval.matchers import resolve_config, run_matcher
     from eval.metrics import pair_errors
-    from protocols import get_protocol
 
-    entry = get_protocol("fixture")
-    s1, s2 = (ds.load_shape(entry, data_root, n) for n in ("tr_reg_082", "tr_reg_096"))
-    _, E1, M1 = s1.spectral(128)
-    _, E2, M2 = s2.spectral(128)
-    start = run_matcher("wks", s1, s2, resolve_config("wks"))["p2p_21"]
-    C0 = fmaps.p2p_to_fm(start, E1[:, :30], E2[:, :30], M2)
+    entry, s1, s2, E1, E2, M2, C0 = (fixture_start[k] for k in ("entry", "s1", "s2", "E1", "E2", "M2", "C0"))
     samples = fmaps.zoomout_samples(s1, s2, 2000)
     assert [len(np.unique(s)) for s in samples] == [2000, 2000]
     C_ours, p2p_ours = fmaps.zoomout(C0, E1, E2, M2, 128, 1, samples=samples)

@@ -160,6 +160,18 @@ def test_labels_leave_out_the_prior_the_harness_resolved(tmp_path):
     assert run_label(plan_run("synthetic", "nn-xyz", {"align": "auto"}, out=tmp_path).spec) == "nn-xyz[align=auto]"
 
 
+def test_runs_stored_before_an_option_are_labelled_by_what_they_ran_with(tmp_path):
+    """A stored configuration without a later option ran with that option's earlier behaviour, which
+    is not the default now: the label says so instead of passing the run off as today's method."""
+    from reports.tables import run_label
+
+    for method, key in (("snk", "zoomout_samples"), ("zoomout", "samples"), ("wks", "mirror_samples")):
+        spec = plan_run("synthetic", method, out=tmp_path).spec
+        assert run_label(spec) == method
+        old = {**spec, "config": {k: v for k, v in spec["config"].items() if k != key}}
+        assert run_label(old) == f"{method}[{key}=0]"
+
+
 def test_quoted_rows_hold_later_papers_with_sources_and_mark_gt_aligned_zero_shot():
     """Every later result of protocols/later_results.csv is quoted with its source; the zero-shot rows
     of SNK's line (SNK, DiffuMatch) say they were ground-truth-aligned, the others do not."""

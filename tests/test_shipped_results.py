@@ -68,7 +68,7 @@ def test_export_selects_runs_and_says_when_none_matches(tmp_path):
     assert "wrote 1 runs" in _invoke("export", "--results", str(res), "-o", str(shipped), "--split", "test")
 
 
-BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --heading-level 3 -->"  # as bench/readme_tables.py
+BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --no-details --heading-level 3 -->"  # as bench/readme_tables.py
 END = "<!-- end of tables -->"
 
 
@@ -82,9 +82,17 @@ def readme_block() -> str:
 @pytest.mark.skipif(not (REPO / "results" / "runs.jsonl").is_file(), reason="no shipped results/ in this checkout")
 def test_readme_and_results_page_are_the_reports_of_the_shipped_results():
     """On any clone, with or without data: README's tables and docs/results.md regenerate exactly."""
-    assert readme_block().strip() == render(REPO / "results", "md", with_quoted=False, heading_level=3).strip()
+    assert readme_block().strip() == render(REPO / "results", "md", with_quoted=False, heading_level=3, with_details=False).strip()
     page = (REPO / "docs" / "results.md").read_text()
     assert render(REPO / "results", "md", with_quoted=True).strip() in page
+
+
+@pytest.mark.skipif(not (REPO / "results" / "runs.jsonl").is_file(), reason="no shipped results/ in this checkout")
+def test_report_without_details_is_the_leaderboard_of_the_full_report():
+    full = render(REPO / "results", "md", with_quoted=False)
+    short = render(REPO / "results", "md", with_quoted=False, with_details=False)
+    assert "Measured runs" in full and "Measured runs" not in short
+    assert full.startswith(short.rstrip("\n")) and len(short) < 0.8 * len(full)
 
 
 def test_export_pairs_of_keeps_only_the_pairs_of_one_run(default_results, tmp_path):
