@@ -10,6 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 
+from eval.cache import cached
 from snk.geometry import face_normals_areas
 
 
@@ -102,7 +103,6 @@ def zoomout_samples(shape1, shape2, n: int) -> tuple[np.ndarray, np.ndarray] | N
     where neither shape has more than n vertices)."""
     if not n or max(shape1.n, shape2.n) <= n:
         return None
-    from eval.cache import cached
 
     def of(shape):  # cached per shape: each serves many pairs
         return cached("farthest-points", f"{shape.key}-{n}", lambda: {"idx": farthest_points(shape.verts_unit, n)},

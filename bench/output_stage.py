@@ -5,8 +5,9 @@ rows under other output options, without refitting: what an output-only change c
         [--set zoomout_samples=2000 ...] [--data-root DATA]
 
 Every finished row of the matching runs is rebuilt from its stored decoded source (`X3`) and pose
-record: first under the row's own configuration, which must give the stored point map exactly (the
-check that the rebuild is the run's own output stage), then under the `--set` options. Prints per
+record, through the matcher's own `snk.matcher.final_zoomout`: first under the row's own
+configuration, which must give the stored point map exactly (the check that the rebuilt start is the
+run's own), then under the `--set` options. Prints per
 pair the stored error, the new one and both output stages' seconds, then the means. Timings are of
 this process: quiet machine.
 """
@@ -39,20 +40,6 @@ def rebuilt_start(row: dict, X3_stored: np.ndarray, plan) -> tuple:
     return s1, s1_in, s2_in, cKDTree(X1).query(X3)[1].astype(np.int64)
 
 
-def output_from_start(s1_in, s2_in, p2p_21: np.ndarray, cfg: dict) -> np.ndarray:
-    """The ZoomOut part of snk.matcher.output_map from a given nearest-neighbour start."""
-    from baselines.fmaps import p2p_to_fm, zoomout, zoomout_samples
-
-    if cfg["zoomout_final"] <= cfg["k"]:
-        return p2p_21
-    k = cfg["k"]
-    _, evecs1, _ = s1_in.spectral(cfg["zoomout_final"])
-    _, evecs2, mass2 = s2_in.spectral(cfg["zoomout_final"])
-    C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
-    return zoomout(C12, evecs1, evecs2, mass2, k_final=cfg["zoomout_final"],
-                   samples=zoomout_samples(s1_in, s2_in, cfg.get("zoomout_samples", 0)))[1]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--results", required=True, type=Path)
@@ -64,11 +51,12 @@ def main() -> None:
     args = ap.parse_args()
 
     from eval import datasets as ds
-    from eval.matchers import parse_value
+    from eval.cli import parse_sets
     from eval.metrics import pair_errors
     from protocols import all_protocols
+    from snk.matcher import final_zoomout
 
-    sets = dict((k, parse_value(v)) for k, _, v in (s.partition("=") for s in args.sets))
+    sets = parse_sets(tuple(args.sets))
     entry = next(e for e in all_protocols().values() if e["name"] == args.dataset)
     root = ds.data_root(args.data_root)
     plan = type("Plan", (), {"entry": entry, "root": root})
@@ -85,12 +73,12 @@ def main() -> None:
             arrays = np.load(path.with_suffix(".npz"))
             s1, s1_in, s2_in, start = rebuilt_start(row, arrays["X3"].astype(np.float64), plan)
             t0 = time.perf_counter()
-            again = output_from_start(s1_in, s2_in, start, row["config"])
+            again = final_zoomout(s1_in, s2_in, start, row["config"])
             t1 = time.perf_counter()
             if not np.array_equal(again, arrays["p2p_21"]):
                 raise SystemExit(f"{path}: the rebuilt output stage does not give the stored map "
                                  f"({np.mean(again != arrays['p2p_21']):.1%} of entries differ)")
-            new = output_from_start(s1_in, s2_in, start, {**row["config"], **sets})
+            new = final_zoomout(s1_in, s2_in, start, {**row["config"], **sets})
             t2 = time.perf_counter()
             gt = ds.pair_truth(entry, root, ds.Pair(entry["name"], *row["pair"], row["shape1"], row["shape2"]))
             src, rows = s1.geodesics(ds.eval_sources(entry, root, row["shape1"]), row["geodesic"])

@@ -255,9 +255,10 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
         return to_latex(wide, cap) + ("\n\n" + to_latex(det, "Measured runs: error, AUC, pairs evaluated, runtime")
                                       if with_details else "")
     h = "#" * heading_level
+    board = f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n"
     if not with_details:
-        return f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n"
-    return (f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n\n{h} Measured runs\n\n"
+        return board
+    return (f"{board}\n{h} Measured runs\n\n"
             f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "
             f"ci95: bootstrap over pairs when a run covers a sample; seconds per pair = preprocessing + matching."
             + (f" Every run restricted to the pairs that {pairs_of} has finished." if pairs_of else "") + "\n\n"

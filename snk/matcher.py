@@ -115,14 +115,20 @@ def output_map(shape1, shape2, c1, c2, X3c: np.ndarray, C12c: np.ndarray, cfg: d
         p2p_21 = cKDTree(X1).query(X3)[1].astype(np.int64)
     else:
         raise ValueError(f"unknown output_start {cfg['output_start']!r} (nn or fmap)")
-    if cfg["zoomout_final"] > cfg["k"]:
-        k = cfg["k"]
-        _, evecs1, _ = shape1.spectral(max(cfg["zoomout_final"], k))
-        _, evecs2, mass2 = shape2.spectral(max(cfg["zoomout_final"], k))
-        C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
-        _, p2p_21 = zoomout(C12, evecs1, evecs2, mass2, k_final=cfg["zoomout_final"],
-                            samples=zoomout_samples(shape1, shape2, cfg.get("zoomout_samples", 0)))
-    return p2p_21, X3
+    return final_zoomout(shape1, shape2, p2p_21, cfg), X3
+
+
+def final_zoomout(shape1, shape2, p2p_21: np.ndarray, cfg: dict) -> np.ndarray:
+    """The output's ZoomOut k -> zoomout_final from the start map p2p_21 (the start itself when
+    zoomout_final <= k); its steps on `zoomout_samples` points a shape where set."""
+    k = cfg["k"]
+    if cfg["zoomout_final"] <= k:
+        return p2p_21
+    _, evecs1, _ = shape1.spectral(cfg["zoomout_final"])
+    _, evecs2, mass2 = shape2.spectral(cfg["zoomout_final"])
+    C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
+    return zoomout(C12, evecs1, evecs2, mass2, k_final=cfg["zoomout_final"],
+                   samples=zoomout_samples(shape1, shape2, cfg.get("zoomout_samples", 0)))[1]
 
 
 def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = (), ctx=None) -> dict:
