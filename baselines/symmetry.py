@@ -23,6 +23,9 @@ from .fmaps import fit_descriptor_fmap, fm_to_p2p, orientation_operators, p2p_to
 # to the identity is the fmap solve failing to leave it).
 SYMMETRY_MAX_ORIENTATION = 0.3
 SYMMETRY_MIN_MOVED = 0.1  # mean displacement in units of sqrt(area)
+# The self-map's short ZoomOut runs on every vertex of shapes up to this many, on this many farthest
+# points of larger ones (the 60k-vertex scans of the original SHREC'19, where a full step costs seconds).
+SYMMETRY_SAMPLES = 6000
 
 
 def short_zoomout(p2p_21: np.ndarray, shape1, shape2, k0: int = 30, k1: int = 60, step: int = 3,
@@ -44,6 +47,8 @@ def self_symmetry(shape, descriptors, cfg: dict) -> dict:
     """
     k, w_orient = cfg["k"], cfg["w_orient_symmetry"]
     settings = {key: cfg[key] for key in ("k", "k_descr", "n_descr", "descr_step", "w_descr", "w_lap", "w_dcomm")}
+    if shape.n > SYMMETRY_SAMPLES:  # smaller shapes keep the key they had before sampling existed
+        settings["samples"] = SYMMETRY_SAMPLES
     key = shape.key + "-" + content_key(extra=json.dumps({**settings, "w_orient": w_orient}, sort_keys=True))
 
     def compute():
@@ -52,7 +57,7 @@ def self_symmetry(shape, descriptors, cfg: dict) -> dict:
         C11 = fit_descriptor_fmap(d, d, evals[:k], evecs[:, :k], mass, evals[:k], evecs[:, :k], mass,
                                   w_descr=cfg["w_descr"], w_lap=cfg["w_lap"], w_dcomm=cfg["w_dcomm"],
                                   w_orient=w_orient, orient_ops=(ops, [-o for o in ops]))
-        p2p_11 = short_zoomout(fm_to_p2p(C11, evecs, evecs), shape, shape)
+        p2p_11 = short_zoomout(fm_to_p2p(C11, evecs, evecs), shape, shape, samples=SYMMETRY_SAMPLES)
         return {"p2p_11": p2p_11}
 
     p2p_11 = cached("symmetry", key, compute, expect={"p2p_11": (shape.n,)})[0]["p2p_11"].astype(np.int64)

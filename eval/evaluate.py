@@ -16,7 +16,7 @@ from . import store
 from .align import DEFAULT_POSE_CONTEST, align_source, pose_shapes, with_choice
 from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
-from .matchers import MatchContext, load_plugins, run_matcher
+from .matchers import MatchContext, load_plugins, run_matcher, warm_up
 from .metrics import pair_errors, pair_summary
 from .plan import RunOptions, RunPlan
 from .provenance import versions
@@ -33,6 +33,7 @@ def prepare_shape(entry: dict, root, name: str, geodesic: str) -> None:
 def evaluate_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
     """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped."""
     load_plugins(plan.plugins)
+    warm_up(plan.method)
     done = (store.read_row(store.row_path(plan.rdir, pair.id)) or {}).get("status") == "ok"
     if done or not store.claim(plan.rdir, pair.id):  # finished meanwhile, or another live run holds it
         return {"pair_id": pair.id, "status": "elsewhere", "error": None, "mean_error_x100": None}
@@ -98,6 +99,8 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
             s1_in, s2_in, align_info = (align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
                                                      plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST))
                                         if "align" in plan.cfg else (s1, s2, {}))
+            if "align" in plan.cfg:
+                align_info["align_s"] = time.perf_counter() - t1
             out, align_info = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}

@@ -51,17 +51,19 @@ class MatchContext:
 
 
 def register(name: str, defaults: dict, description: str = "", kind: str = "ours",
-             before_option: dict | None = None) -> Callable:
+             before_option: dict | None = None, warmup: Callable[[], None] | None = None) -> Callable:
     """`kind`: "ours" for this project's implementations, "peer" for wrapped outside implementations,
     "imported" for maps made elsewhere (eval.score). `before_option`: for options added after runs
-    were stored, the value a configuration without the key ran with (reports label such runs by it)."""
+    were stored, the value a configuration without the key ran with (reports label such runs by it).
+    `warmup`: once-a-process work (lazy library imports) run before the first pair, so that no row's
+    seconds include it."""
     def deco(fn: Callable) -> Callable:
         known = MATCHERS.get(name)
         if known is not None and (known["fn"].__module__, known["fn"].__qualname__) != (fn.__module__, fn.__qualname__):
             raise ValueError(f"method name {name!r} is taken (by {known['fn'].__module__}.{known['fn'].__qualname__})")
         MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description, "kind": kind,
                           "takes_ctx": "ctx" in inspect.signature(fn).parameters,
-                          "before_option": dict(before_option or {})}
+                          "before_option": dict(before_option or {}), "warmup": warmup}
         return fn
     return deco
 
@@ -149,6 +151,17 @@ def resolve_config(name: str, sets: dict | None = None) -> dict:
             raise KeyError(f"method {name!r} has no option {key!r}; options: {', '.join(sorted(defaults))}")
         cfg[key] = value
     return cfg
+
+
+_WARMED: set = set()
+
+
+def warm_up(name: str) -> None:
+    """Run the matcher's `warmup` once in this process."""
+    fn = get_matcher(name)["warmup"]
+    if fn is not None and fn not in _WARMED:
+        fn()
+        _WARMED.add(fn)
 
 
 def run_matcher(name: str, shape1, shape2, cfg: dict, ctx: MatchContext | None = None) -> dict:

@@ -50,17 +50,19 @@ def faces_to_vertices(per_face: torch.Tensor, faces: torch.Tensor, n: int) -> to
 
 
 class PrismDecoder(nn.Module):
-    """xyz ++ latent -> DiffusionNet -> per-face mean -> MLP 512-512-512-256-12 -> rotation + translation.
+    """xyz ++ latent -> DiffusionNet -> per-face mean -> MLP feat-m-m-m/2-12 -> rotation + translation
+    (m = 512 in the public decoder).
 
     The 3 x 3 block is read as an offset from the identity (I + M), so that the decoder starts close
     to the identity deformation; translations start near zero.
     """
 
-    def __init__(self, latent: int = 512, width: int = 128, blocks: int = 4, feat: int = 512, dropout: bool = True):
+    def __init__(self, latent: int = 512, width: int = 128, blocks: int = 4, feat: int = 512, dropout: bool = True,
+                 mlp: int = 512):
         super().__init__()
         self.core = DiffusionNet(3 + latent, feat, width, blocks, dropout)
-        self.mlp = nn.Sequential(nn.Linear(feat, 512), nn.ReLU(), nn.Linear(512, 512), nn.ReLU(),
-                                 nn.Linear(512, 256), nn.ReLU(), nn.Linear(256, 12))
+        self.mlp = nn.Sequential(nn.Linear(feat, mlp), nn.ReLU(), nn.Linear(mlp, mlp), nn.ReLU(),
+                                 nn.Linear(mlp, mlp // 2), nn.ReLU(), nn.Linear(mlp // 2, 12))
 
     def forward(self, xyz: torch.Tensor, latent: torch.Tensor, ops: Ops, faces: torch.Tensor):
         per_vertex = self.core(torch.cat([xyz, latent[None].expand(len(xyz), -1)], dim=-1), ops)

@@ -20,12 +20,12 @@ from eval.matchers import register
 from eval.shapes import Shape, decimate
 
 from .geometry import gradient_operators, interior_edges, vertex_normals
-from .optimize import fit_pair
+from .optimize import fit_pair, warm_optimiser_import
 
 # Every choice of method.md as an option; the defaults are the paper's (method.md picks where it is silent).
 SNK_DEFAULTS = {
     "iterations": 1000, "patience": 100, "lr": 1e-3, "seed": 0, "restarts": 1,
-    "width": 128, "blocks": 4, "feat_dim": 128, "latent_dim": 512, "decoder_width": 128, "decoder_feat": 512,
+    "width": 128, "blocks": 4, "feat_dim": 128, "latent_dim": 512, "decoder_width": 128, "decoder_feat": 512, "decoder_mlp": 512,
     "k": 30, "k_eig": 128, "lambda": 1e-3, "mask": "laplacian", "resolvent_gamma": 0.5,
     "tau": 0.07, "similarity": "cosine", "reduction": "sum",
     "w_mse": 1.0, "w_fmap": 1.0, "w_cycle": 1.0, "w_primo": 1.0, "w_arap": 0.0, "primo_h": 0.02,
@@ -169,10 +169,12 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
     return {"p2p_21": p2p_21, "C12": fit["C12"], "arrays": {"X3": X3.astype(np.float32)}, "info": info}
 
 
-# Runs stored before `zoomout_samples` existed ran their final ZoomOut on every vertex.
-BEFORE_OPTION = {"zoomout_samples": 0}
+# Runs stored before `zoomout_samples` existed ran their final ZoomOut on every vertex, and before
+# `decoder_mlp` the public decoder's 512-wide MLP.
+BEFORE_OPTION = {"zoomout_samples": 0, "decoder_mlp": 512}
 register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~500-vertex copies, final ZoomOut on "
-         "2000 points a shape", before_option=BEFORE_OPTION)(match_snk)
-register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100")(match_snk)
+         "2000 points a shape", before_option=BEFORE_OPTION, warmup=warm_optimiser_import)(match_snk)
+register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100",
+         before_option={"decoder_mlp": 512}, warmup=warm_optimiser_import)(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution
-    register(_name, {**FAST_DEFAULTS, **_over}, _desc, before_option=BEFORE_OPTION)(match_snk)
+    register(_name, {**FAST_DEFAULTS, **_over}, _desc, before_option=BEFORE_OPTION, warmup=warm_optimiser_import)(match_snk)

@@ -67,7 +67,8 @@ class SNKNets(nn.Module):
         else:
             raise ValueError(f"unknown encoder {cfg['encoder']!r} (diffusionnet or latent)")
         if cfg["decoder"] == "prism":
-            self.decoder = PrismDecoder(cfg["latent_dim"], cfg["decoder_width"], nb, cfg["decoder_feat"], drop)
+            self.decoder = PrismDecoder(cfg["latent_dim"], cfg["decoder_width"], nb, cfg["decoder_feat"], drop,
+                                        cfg.get("decoder_mlp", 512))
         else:
             self.decoder = OffsetDecoder(cfg["decoder"], cfg["latent_dim"], cfg["decoder_width"], nb, drop)
 
@@ -156,6 +157,13 @@ def adam(params: list, lr: float, device: torch.device) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, fused=device.type in ("cpu", "cuda"))
     except (RuntimeError, TypeError, ValueError):
         return torch.optim.Adam(params, lr=lr)
+
+
+def warm_optimiser_import() -> None:
+    """The first optimiser a process builds imports torch._dynamo (3.5 s on this machine): a cost of the
+    process, like `import torch`, paid here before the first pair (the `snk` matchers' warm-up)."""
+    t = torch.zeros(1, requires_grad=True)
+    torch.optim.Adam([t], lr=1e-3)
 
 
 @contextmanager
