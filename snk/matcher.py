@@ -50,11 +50,12 @@ ABLATIONS = {
     "snk-free": ({"features": "free"}, "ablation: free per-vertex features instead of the extractor"),
 }
 
-# Fast mode: the same networks and losses on ~coarse_verts-vertex copies, 300 iterations, and the
-# ground-truth-free rigid alignment everywhere; each choice measured on FAUST_r training pairs
-# (README "Fast SNK").
-FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 500, "lift_k": 4, "iterations": 300, "align": "auto",
-                 "zoomout_samples": 2000}
+# Fast mode: the same networks, narrower, and the same losses on ~coarse_verts-vertex copies, 300
+# iterations, and the ground-truth-free rigid alignment everywhere; each choice measured on FAUST_r and
+# SCAPE_r training pairs (docs/snk.md "The fast mode", docs/experiments.md sections 4 and 20).
+FAST_DEFAULTS = {**SNK_DEFAULTS, "coarse_verts": 300, "lift_k": 4, "iterations": 300, "align": "auto",
+                 "zoomout_samples": 2000, "width": 64, "latent_dim": 256, "decoder_width": 64, "decoder_feat": 256,
+                 "decoder_mlp": 256}
 
 N_INPUT_DESCR = 16
 
@@ -172,8 +173,8 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
 # Runs stored before `zoomout_samples` existed ran their final ZoomOut on every vertex, and before
 # `decoder_mlp` the public decoder's 512-wide MLP.
 BEFORE_OPTION = {"zoomout_samples": 0, "decoder_mlp": 512}
-register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: fitted on ~500-vertex copies, final ZoomOut on "
-         "2000 points a shape", before_option=BEFORE_OPTION, warmup=warm_optimiser_import)(match_snk)
+register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: narrower networks fitted on ~300-vertex copies, "
+         "final ZoomOut on 2000 points a shape", before_option=BEFORE_OPTION, warmup=warm_optimiser_import)(match_snk)
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100",
          before_option={"decoder_mlp": 512}, warmup=warm_optimiser_import)(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution

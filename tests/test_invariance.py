@@ -14,8 +14,9 @@ import pytest
 from eval.io import write_off
 
 # |turned - stored|, error x100, measured: zoomout 1e-8 (synthetic), 1e-10 (fixture), 1e-9 (SCAPE_r
-# mesh000/001); snk (20 iterations) 0.004 (synthetic: 7.502 / 7.505), 2.06 (fixture: 20.50 / 18.44),
-# 0 (SCAPE_r). The alignment gives the same pair to 1e-15 (tests/test_align.py); what differs is the
+# mesh000/001); snk (20 iterations) 0.000 (synthetic: 6.452 / 6.452), 0.32 (fixture: 20.55 / 20.87),
+# 0.003 (SCAPE_r: 1.163 / 1.166); under the earlier 500-vertex full-width copies 0.004, 2.06 (20.50 /
+# 18.44) and 0. The alignment gives the same pair to 1e-15 (tests/test_align.py); what differs is the
 # rounding of the turned copies' own operators, which the fit amplifies on a hard pair. Without the
 # alignment and the canonical frame the turned fixture pair scores far off (a source turned away).
 ZOOMOUT_BOUND = 0.01

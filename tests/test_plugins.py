@@ -76,3 +76,20 @@ def test_a_plugin_cannot_take_a_builtin_name(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match="'zoomout' is taken"):
         matchers.available()
     assert matchers.MATCHERS["zoomout"]["description"] != "impostor"
+
+
+def test_a_matchers_warmup_runs_once_a_process_before_its_first_pair(tmp_path, monkeypatch):
+    """Once-a-process work (SNK's first optimiser imports torch._dynamo) runs before the first pair,
+    once, so that no row's seconds hold it."""
+    calls = []
+    matchers.register("warm-nn", {"align": "none"}, "test: nearest neighbour with a warm-up",
+                      warmup=lambda: calls.append("warm"))(matchers.get_matcher("nn-xyz")["fn"])
+    try:
+        monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
+        out = _summary(["run", "-m", "warm-nn", "--pairs", "3", "--results", str(tmp_path / "r")])
+        assert out["pairs_ok"] == 3
+        assert calls == ["warm"]
+        matchers.warm_up("warm-nn")
+        assert calls == ["warm"]
+    finally:
+        matchers.MATCHERS.pop("warm-nn", None)

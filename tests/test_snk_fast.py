@@ -70,7 +70,7 @@ def test_fast_snk_on_a_faust_pair(tmp_path):
     summary = execute(plan, progress=False)
     row = store.load_rows(plan.rdir)[0]
     assert summary["pairs_ok"] == 1, row.get("error")
-    assert all(450 <= n <= 550 for n in row["info"]["fit_vertices"])
+    assert all(270 <= n <= 330 for n in row["info"]["fit_vertices"])
     curve = row["info"]["loss_curve"]["total"]
     assert min(curve) < 0.6 * curve[0]
     X3 = store.load_arrays(plan.rdir, row["pair_id"])["X3"]
@@ -78,6 +78,6 @@ def test_fast_snk_on_a_faust_pair(tmp_path):
     assert summary["mean_error_x100"] < FIXTURE_BOUND
 
 
-# Measured 1.56 (300 iterations, one thread; 1.53 under the earlier alignment rule); ZoomOut from WKS gets more on FAUST_r
+# Measured 1.51 (300 iterations, one thread; 1.60 with the earlier 500-vertex full-width copies); ZoomOut from WKS gets more on FAUST_r
 # training pairs of two subjects, and a broken lift or frame mix-up gives errors above 10.
 FIXTURE_BOUND = 2.5

@@ -1,0 +1,77 @@
+"""Variants of one method pair by pair, from stored runs: the table a choice of defaults is made from.
+
+    snk-bench run -d faust --split train --pairs 8 -m snk [--set KEY=VALUE ...] --results RESULTS   # each variant
+    python bench/compare_runs.py --results RESULTS --dataset FAUST_r [--method snk] [--split train] [--reference KEY]
+
+Every stored run of the method on that dataset and split is a column, labelled by the options in which
+it differs from the reference, column [0]: the run of key KEY (its folder's name), or else the run
+closest to the method's current defaults. Per pair the mean error x100, then over the pairs every run finished the mean, the median,
+the median of the pair ratios to the reference, how many pairs are within 10 % of it (or better), the
+mean seconds a pair (as stored: a timing only where the runs had the machine to themselves) and the
+mean fit iterations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+from pathlib import Path
+
+
+def label(cfg: dict, ref: dict) -> str:
+    diff = {k: v for k, v in cfg.items() if ref.get(k) != v}
+    missing = [k for k in ref if k not in cfg]
+    text = ",".join(f"{k}={v}" for k, v in sorted(diff.items()))
+    return text + ("" if not missing else (" " if text else "") + "(without " + ",".join(sorted(missing)) + ")")
+
+
+def main() -> None:
+    from eval import store
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", required=True)
+    ap.add_argument("--dataset", required=True, help="the stored name, e.g. FAUST_r")
+    ap.add_argument("--method", default="snk")
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--reference", default=None, help="run key (results folder name) of column [0]")
+    args = ap.parse_args()
+    runs = [r for r in store.read_runs(Path(args.results))
+            if (r.spec.get("dataset"), r.spec.get("method"), r.spec.get("split")) == (args.dataset, args.method, args.split)
+            and r.ok]
+    if not runs:
+        raise SystemExit(f"no finished {args.method} rows of {args.dataset} ({args.split}) under {args.results}")
+    from eval.matchers import resolve_config
+
+    defaults = resolve_config(args.method)
+    runs.sort(key=lambda r: (r.rdir.name != args.reference if args.reference else 0,
+                             sum(defaults.get(k) != v for k, v in r.spec["config"].items()), -len(r.ok), str(r.rdir)))
+    if args.reference and runs[0].rdir.name != args.reference:
+        raise SystemExit(f"no run {args.reference} among them")
+    ref = runs[0].spec["config"]
+    rows = [{row["pair_id"]: row for row in r.ok} for r in runs]
+    for i, r in enumerate(runs):
+        print(f"[{i}] {label(r.spec['config'], ref) if i else 'reference'}  ({r.rdir.name}, {len(r.ok)} pairs)")
+    pairs = sorted(set().union(*rows))
+    print(f"{'pair':<30}" + "".join(f"{'[' + str(i) + ']':>9}" for i in range(len(runs))))
+    for pid in pairs:
+        print(f"{pid:<30}" + "".join(f"{r[pid]['mean_error_x100']:9.2f}" if pid in r else f"{'-':>9}" for r in rows))
+    common = [pid for pid in pairs if all(pid in r for r in rows)]
+    if not common:
+        print("no pair finished in every run")
+        return
+    err = [[r[pid]["mean_error_x100"] for pid in common] for r in rows]
+    ratios = [[e / e0 for e, e0 in zip(es, err[0])] for es in err]
+
+    def line(name, values, fmt="9.2f"):
+        print(f"{name:<30}" + "".join(f"{v:{fmt}}" for v in values))
+
+    line(f"mean ({len(common)} pairs)", [statistics.mean(e) for e in err])
+    line("median", [statistics.median(e) for e in err])
+    line("median pair ratio to [0]", [statistics.median(q) for q in ratios], "9.3f")
+    line("pairs within 10 % of [0]", [sum(x <= 1.1 for x in q) for q in ratios], "9d")
+    line("seconds a pair", [statistics.mean(r[pid]["timings"]["total_s"] for pid in common) for r in rows], "9.1f")
+    line("iterations", [statistics.mean(r[pid]["info"].get("iterations", 0) for pid in common) for r in rows], "9.0f")
+
+
+if __name__ == "__main__":
+    main()
