@@ -139,7 +139,9 @@ def test_ablations_change_exactly_what_they_name():
         changed = {k for k in cfg if cfg[k] != FAST_DEFAULTS[k]}
         assert changed == set(override), name
         assert set(cfg) == set(FAST_DEFAULTS), name
-    assert {k for k in FAST_DEFAULTS if FAST_DEFAULTS.get(k) != SNK_DEFAULTS.get(k)} == {"coarse_verts", "lift_k", "iterations", "align", "zoomout_samples"}
+    assert {k for k in FAST_DEFAULTS if FAST_DEFAULTS.get(k) != SNK_DEFAULTS.get(k)} == {
+        "coarse_verts", "lift_k", "iterations", "align", "zoomout_samples",
+        "width", "latent_dim", "decoder_width", "decoder_feat", "decoder_mlp"}
     assert get_matcher("snk-no-primo")["defaults"]["w_primo"] == 0.0
 
 
