@@ -35,7 +35,7 @@ STAGES = ("feature nets", "fmap layer", "soft maps", "encoder", "decoder", "loss
 def run(method: str, args, out: str, sets: list[str], cache: str, pairs: list | None = None) -> list[dict]:
     """`snk-bench run` of METHOD in a fresh process per pair (each with its own empty operator cache)."""
     from eval import store
-    from eval.matchers import parse_value
+    from eval.cli import parse_sets
     from eval.runner import plan_run
 
     rows = []
@@ -50,7 +50,7 @@ def run(method: str, args, out: str, sets: list[str], cache: str, pairs: list | 
         res = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if res.returncode != 0:
             sys.exit(f"{method} failed:\n{res.stderr[-2000:]}")
-        plan = plan_run(args.dataset, method, {k: parse_value(v) for k, v in (s.split("=", 1) for s in sets)},
+        plan = plan_run(args.dataset, method, parse_sets(tuple(sets)),
                         None if pair else args.pairs, pair, out=Path(out), split=args.split)
         wanted = {p.id for p in plan.pairs}
         rows += [r for r in store.load_rows(plan.rdir) if r["pair_id"] in wanted]
@@ -74,9 +74,9 @@ def summary(rows: list[dict]) -> dict:
                        for k in STAGES}, "fit_vertices": rows[0]["info"].get("fit_vertices")}
 
 
-def print_pairs(faithful_rows: list[dict], fast_rows: list[dict], ref: str = "faithful") -> None:
+def print_pairs(ref_rows: list[dict], fast_rows: list[dict], ref: str = "faithful") -> None:
     """Pair by pair: mean (median) error of each mode, their ratio, and how many pairs fast is within 10 %."""
-    by_id = {r["pair_id"]: r for r in faithful_rows}
+    by_id = {r["pair_id"]: r for r in ref_rows}
     print(f"{'pair':<28}{ref:>16}{'fast':>16}{'fast/' + ref:>15}{ref + ' its':>14}{'fast s':>8}")
     ratios = []
     for r in fast_rows:
@@ -84,7 +84,7 @@ def print_pairs(faithful_rows: list[dict], fast_rows: list[dict], ref: str = "fa
         ratios.append(r["mean_error_x100"] / f["mean_error_x100"])
         print(f"{r['pair_id']:<28}{f['mean_error_x100']:9.2f} ({f['median_error_x100']:4.2f}){r['mean_error_x100']:9.2f} "
               f"({r['median_error_x100']:4.2f}){ratios[-1]:15.3f}{f['info']['iterations']:14d}{r['timings']['total_s']:8.1f}")
-    means = [sum(r["mean_error_x100"] for r in rows) / len(rows) for rows in (faithful_rows, fast_rows)]
+    means = [sum(r["mean_error_x100"] for r in rows) / len(rows) for rows in (ref_rows, fast_rows)]
     print(f"{'mean':<28}{means[0]:16.2f}{means[1]:16.2f}{means[1] / means[0]:15.3f}")
     print(f"median of the pair ratios {sorted(ratios)[len(ratios) // 2]:.3f}; fast within 10 % of {ref} "
           f"(or better) on {sum(x <= 1.1 for x in ratios)} of {len(ratios)} pairs")
@@ -99,11 +99,11 @@ def main() -> None:
     ap.add_argument("--split", default="test")
     ap.add_argument("--probe-iterations", type=int, default=20)
     ap.add_argument("--reference", choices=("snk-faithful", "snk"), default="snk-faithful")
-    ap.add_argument("--reference-out", "--faithful-out", dest="faithful_out", default=None,
+    ap.add_argument("--reference-out", "--faithful-out", dest="reference_out", default=None,
                     help="results folder holding (or to hold) the reference rows")
     ap.add_argument("--fast-out", default=None, help="results folder holding (or to hold) the fast rows")
     ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--reference-set", "--faithful-set", dest="faithful_set", action="append", default=[],
+    ap.add_argument("--reference-set", "--faithful-set", dest="reference_set", action="append", default=[],
                     metavar="KEY=VALUE", help="options for the reference run (the default is its method's own)")
     ap.add_argument("--fast-set", action="append", default=[], metavar="KEY=VALUE", help="options for the fast run")
     args = ap.parse_args()
@@ -119,46 +119,43 @@ def main() -> None:
             probe = summary(run("snk-faithful", args, out, [f"iterations={args.probe_iterations}", "patience=100000"],
                                 cache, pairs=args.pair[:1] if args.pair else None))
         cache, out = fresh("reference")
-        faithful_rows = run(args.reference, args, args.faithful_out or out, args.faithful_set, cache)
+        ref_rows = run(args.reference, args, args.reference_out or out, args.reference_set, cache)
         cache, out = fresh("fast")
         fast_rows = run("snk", args, args.fast_out or out, args.fast_set, cache)
-        faithful, fast = summary(faithful_rows), summary(fast_rows)
+        reference, fast = summary(ref_rows), summary(fast_rows)
 
     n = ", ".join(args.pair) if args.pair else (f"{args.pairs} pairs" if args.pairs else "all pairs")
-    print(f"SNK {ref} ({args.reference} {' '.join(args.faithful_set)}) vs fast (snk {' '.join(args.fast_set)}) on "
+    print(f"SNK {ref} ({args.reference} {' '.join(args.reference_set)}) vs fast (snk {' '.join(args.fast_set)}) on "
           f"{args.dataset} ({args.split}: {n}); {os.cpu_count()} cores, threads {fast['threads']}; fast mode fits on "
           f"{fast['fit_vertices']} vertices")
     print(f"{'':<22}{'s/it':>8}{'its':>7}{'s/pair':>9}{'peak MB':>9}{'mean x100':>11}")
     table = ([(f"faithful probe ({args.probe_iterations} it)", probe)] if faithful_ref else []) + [
-        (ref + (" (stored)" if args.faithful_out else ""), faithful), ("fast" + (" (stored)" if args.fast_out else ""), fast)]
+        (ref + (" (stored)" if args.reference_out else ""), reference),
+        ("fast" + (" (stored)" if args.fast_out else ""), fast)]
     for label, s in table:
         print(f"{label:<22}{s['s_per_it']:8.3f}{s['iterations']:7.0f}{s['s_per_pair']:9.1f}{s['peak_mb']:9.0f}"
               f"{s['error']:11.2f}")
-    print("seconds a pair:        " + "".join(f"{k:>11}" for k in faithful["split"]))
+    print("seconds a pair:        " + "".join(f"{k:>11}" for k in reference["split"]))
     for label, s in table[-2:]:
         print(f"  {label:<20}" + "".join(f"{v:11.1f}" for v in s["split"].values()))
+    # The faithful mode's seconds per iteration come from its probe, measured now: a resumed stored run's
+    # wall time covers only its last process, while its iterations' seconds cover every process.
+    per_it = probe if faithful_ref else reference
+    projected = ""
     if faithful_ref:
-        # The probe's own overhead (preprocessing, output map): a resumed stored run's wall time covers only
-        # its last process, while its iterations' seconds cover every process.
-        projected = probe["s_per_it"] * faithful["iterations"] + (probe["s_per_pair"] - probe["s_per_it"] * probe["iterations"])
-        print(f"faithful per pair at the probe's s/it and the faithful run's iterations: {projected:.1f} s")
-        print(f"ratios fast / faithful: s/it {fast['s_per_it'] / probe['s_per_it']:.3f} (vs probe), "
-              f"iterations {fast['iterations'] / faithful['iterations']:.3f}, "
-              f"s/pair {fast['s_per_pair'] / projected:.4f} (vs projected), {fast['s_per_pair'] / faithful['s_per_pair']:.4f} "
-              f"(vs {'stored' if args.faithful_out else 'measured'}), peak {fast['peak_mb'] / faithful['peak_mb']:.2f}, "
-              f"error {fast['error'] / faithful['error']:.3f}")
-    else:
-        print(f"ratios fast / reference: s/it {fast['s_per_it'] / faithful['s_per_it']:.3f}, "
-              f"iterations {fast['iterations'] / faithful['iterations']:.3f}, "
-              f"s/pair {fast['s_per_pair'] / faithful['s_per_pair']:.3f}, peak {fast['peak_mb'] / faithful['peak_mb']:.2f}, "
-              f"error {fast['error'] / faithful['error']:.3f}")
+        pair_s = probe["s_per_it"] * reference["iterations"] + (probe["s_per_pair"] - probe["s_per_it"] * probe["iterations"])
+        print(f"faithful per pair at the probe's s/it and the faithful run's iterations: {pair_s:.1f} s")
+        projected = f"{fast['s_per_pair'] / pair_s:.4f} (vs projected), "
+    print(f"ratios fast / {ref}: s/it {fast['s_per_it'] / per_it['s_per_it']:.3f}{' (vs probe)' if faithful_ref else ''}, "
+          f"iterations {fast['iterations'] / reference['iterations']:.3f}, s/pair {projected}"
+          f"{fast['s_per_pair'] / reference['s_per_pair']:.4f} (vs {'stored' if args.reference_out else 'measured'}), "
+          f"peak {fast['peak_mb'] / reference['peak_mb']:.2f}, error {fast['error'] / reference['error']:.3f}")
     if len(fast_rows) > 1:
-        print_pairs(faithful_rows, fast_rows, ref)
+        print_pairs(ref_rows, fast_rows, ref)
     print("stage split, s/iteration:   " + "  ".join(f"{k}" for k in STAGES))
-    for label, s in ([("faithful probe", probe)] if faithful_ref else [(ref, faithful)]) + [
-            ("fast" + (" (stored)" if args.fast_out else ""), fast)]:
+    for label, s in [("faithful probe" if faithful_ref else ref, per_it), ("fast" + (" (stored)" if args.fast_out else ""), fast)]:
         print(f"  {label:<15}" + "  ".join(f"{s['stages'][k]:.3f}" for k in STAGES))
-    print(json.dumps({**({"probe": probe} if faithful_ref else {}), ref: faithful, "fast": fast}))
+    print(json.dumps({**({"probe": probe} if faithful_ref else {}), ref: reference, "fast": fast}))
 
 
 if __name__ == "__main__":

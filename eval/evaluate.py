@@ -96,10 +96,10 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         seed_everything(int(plan.cfg.get("seed", 0)))
         with PeakRSS(options.timeout_s, options.max_mem_mb) as mem:
             t1 = time.perf_counter()
-            s1_in, s2_in, align_info = (align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
-                                                     plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST))
-                                        if "align" in plan.cfg else (s1, s2, {}))
+            s1_in, s2_in, align_info = s1, s2, {}
             if "align" in plan.cfg:
+                s1_in, s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
+                                                        plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST))
                 align_info["align_s"] = time.perf_counter() - t1
             out, align_info = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
