@@ -39,7 +39,7 @@ def main() -> None:
     ap.add_argument("--split", default="train")
     ap.add_argument("--pairs", type=int, default=8)
     ap.add_argument("--align", default="oracle")
-    ap.add_argument("--prior", default="protocol", help="align_prior for --align auto (protocol, upright, none)")
+    ap.add_argument("--prior", default="protocol", help="align_prior for --align auto (protocol, facing, upright, none)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--at", type=int, nargs="+", default=[50, 100, 150, 200, 250, 300])
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")

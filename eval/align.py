@@ -8,11 +8,14 @@ and the trimmed rigid fit on that map, the trimmed fit on the raw map, and the p
 degrees about each principal axis of the target, each scored by the root-mean-square distance between
 the rotated source and where the map sends it. Regime ii (`align_prior=none`, shapes in any pose):
 the lowest score wins, and the pair is turned into the target's canonical frame, so that what the
-matcher sees does not depend on how the data are rotated. Regime i (`upright`, data stored upright
-and facing one way): the stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN
-times the stored pose's score (a map that is itself turned, or wrong, fits little better than the
-stored pose; a shape stored turned fits much better). Every hypothesis, its score and the choice are
-recorded in the row.
+matcher sees does not depend on how the data are rotated. Regime i (`upright`, data stored upright):
+the stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN times the stored pose's
+score (a map that is itself turned, or wrong, fits little better than the stored pose; a shape stored
+turned fits much better). `facing` (data stored upright *and* facing one way, the default where the
+protocol says so) is the upright rule among the hypotheses turned at most FACING_LIMIT degrees from
+the stored pose: a turn close to 180 degrees is the front-back swap of a turned map, which through
+that map scores as well as the right pose. Every hypothesis, its score and the choice are recorded in
+the row.
 """
 
 from __future__ import annotations
@@ -28,9 +31,12 @@ WKS_MODES = ("wks", "auto")  # the modes that run the `wks` matcher (a helper of
 # fit scored close enough to the stored pose to start a contest. Larger shapes (the original SHREC'19
 # scans, up to 60k vertices, where each full-resolution step costs seconds) run it on 6000 samples.
 ALIGN_WKS = {"mirror_samples": 6000}
-ALIGN_PRIORS = ("protocol", "upright", "none")
+ALIGN_PRIORS = ("protocol", "facing", "upright", "none")
 UPRIGHT_MARGIN = 0.9  # chosen on FAUST_r and SCAPE_r training pairs (bench/align_check.py, docs/experiments.md)
 UPRIGHT_ANGLE = 45.0
+# No training pair of FAUST_r or SCAPE_r needs a turn of more than 132 degrees from its stored pose (FAUST_r's
+# pose 8); turns of 165-180 degrees are what a turned map's fit gives (docs/experiments.md, section 22).
+FACING_LIMIT = 150.0
 # Stored in a run's key, so that rows of an earlier rule under the same mode name are never mixed in.
 ALIGN_RULES = {"auto": "pose hypotheses (none, fit, trimmed fit, raw-wks fit, three 180-degree turns of the fit) scored "
                        "by rms residual through the mirror-checked wks map after ZoomOut 30->60; no prior: lowest, in "
@@ -92,18 +98,25 @@ def pose_hypotheses(x1: np.ndarray, x2: np.ndarray, p2p_direct: np.ndarray, p2p_
     return cands
 
 
-def choose_pose(scores: dict, upright: bool, angles: dict | None = None, contest: str = DEFAULT_POSE_CONTEST) -> tuple[str, list[str]]:
-    """(choice, contest). Without a prior: the lowest-scoring hypothesis. Under the upright prior the
-    stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN times the stored pose's
-    score. The contest lists hypotheses that a matcher reporting an objective of its own weighs against
+def choose_pose(scores: dict, prior: str, angles: dict | None = None, contest: str = DEFAULT_POSE_CONTEST) -> tuple[str, list[str]]:
+    """(choice, contest). Without a prior (`none`): the lowest-scoring hypothesis. Under the upright prior
+    the stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN times the stored pose's
+    score; `facing` applies that rule to the hypotheses within FACING_LIMIT degrees of the stored pose
+    (`angles`, degrees from it). The contest lists hypotheses that a matcher reporting an objective of its own weighs against
     each other (the harness runs it from each; eval.evaluate): with `far`, an upright winner turned more
     than UPRIGHT_ANGLE degrees from the stored pose (`angles`) against the stored pose; with `turns`, in
     addition, a winner without a prior against the fit's half-turn about the target's long axis (the
     left-right and front-back swap that a turned map gives); `off`: none."""
     if contest not in POSE_CONTESTS:
         raise ValueError(f"unknown pose_contest {contest!r}; choose from {', '.join(POSE_CONTESTS)}")
+    if prior not in ALIGN_PRIORS or prior == "protocol":
+        raise ValueError(f"choose_pose needs a resolved prior (facing, upright, none), not {prior!r}")
+    if prior == "facing":
+        if angles is None:
+            raise ValueError("the facing prior needs each hypothesis's angle from the stored pose")
+        scores = {k: v for k, v in scores.items() if k == "none" or angles[k] <= FACING_LIMIT}
     best = min(scores, key=scores.get)
-    if not upright:
+    if prior == "none":
         rival = "fit-turn0" if best != "fit-turn0" else "fit"
         return best, ([best, rival] if contest == "turns" else [])
     if best == "none" or scores[best] >= UPRIGHT_MARGIN * scores["none"]:
@@ -134,11 +147,12 @@ def rotated(shape, R: np.ndarray):
 
 
 def resolve_prior(prior: str, entry: dict) -> str:
-    """`protocol` becomes `upright` for data the protocol marks as stored upright, else `none`."""
+    """`protocol` becomes `facing` for data the protocol marks as stored upright and facing one way
+    (`pre_aligned`), else `none`."""
     if prior not in ALIGN_PRIORS:
         raise ValueError(f"unknown align_prior {prior!r}; choose from {', '.join(ALIGN_PRIORS)}")
     if prior == "protocol":
-        return "upright" if entry.get("pre_aligned") else "none"
+        return "facing" if entry.get("pre_aligned") else "none"
     return prior
 
 
@@ -167,13 +181,13 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     cands = pose_hypotheses(x1, x2, direct, out["p2p_21"])
     scores = {name: rms_residual(x2, x1[direct], R) for name, R in cands.items()}
     angles = {name: rotation_angle(Rc) for name, Rc in cands.items()}
-    choice, contest = choose_pose(scores, prior == "upright", angles, contest)
+    choice, contest = choose_pose(scores, prior, angles, contest)
     info = {"align": mode, "align_prior": prior, "align_choice": choice, "align_rotation": cands[choice].tolist(),
             "align_candidates": {name: {"score": scores[name], "degrees_from_stored": angles[name],
                                         "rotation": Rc.tolist()} for name, Rc in cands.items()},
             "align_contest": contest,
             "align_map": dict(out.get("info", {}))}
-    if prior != "upright":
+    if prior == "none":
         info["align_target_rotation"] = canonical_frame(x1).tolist()
     return (*pose_shapes(shape1, shape2, info, choice), info)
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval.align import (align_source, canonical_frame, choose_pose, half_turns, rigid_rotation, rms_residual,
-                        rotation_angle)
+from eval.align import (FACING_LIMIT, align_source, canonical_frame, choose_pose, half_turns, rigid_rotation,
+                        rms_residual, rotation_angle)
 
 
 def _random_rotation(rng):
@@ -57,12 +57,27 @@ def test_the_fit_scores_best_and_a_turn_worst_through_a_correct_map():
 
 def test_the_upright_prior_keeps_the_stored_pose_unless_a_hypothesis_is_clearly_better():
     scores = {"none": 1.0, "fit": 0.95, "fit-turn0": 2.0}
-    assert choose_pose(scores, upright=False) == ("fit", [])
-    assert choose_pose(scores, upright=True) == ("none", [])
+    assert choose_pose(scores, "none") == ("fit", [])
+    assert choose_pose(scores, "upright") == ("none", [])
     near, far = {"none": 0.0, "fit": 20.0, "fit-turn0": 170.0}, {"none": 0.0, "fit": 100.0, "fit-turn0": 80.0}
-    assert choose_pose({**scores, "fit": 0.6}, upright=True, angles=near) == ("fit", [])
+    assert choose_pose({**scores, "fit": 0.6}, "upright", angles=near) == ("fit", [])
     # a clearly better hypothesis far from the stored pose is weighed against it by the matcher's objective
-    assert choose_pose({**scores, "fit": 0.6}, upright=True, angles=far) == ("fit", ["none", "fit"])
+    assert choose_pose({**scores, "fit": 0.6}, "upright", angles=far) == ("fit", ["none", "fit"])
+    assert choose_pose({**scores, "fit": 0.6}, "facing", angles=far) == ("fit", ["none", "fit"])
+    with pytest.raises(ValueError, match="resolved prior"):
+        choose_pose(scores, "protocol")
+
+
+def test_the_facing_prior_never_turns_the_source_around():
+    """A fit turned close to 180 degrees from the stored pose (the front-back swap of a turned map) may
+    score best; under `facing` it is out of the running and the next hypothesis within the limit is
+    weighed against the stored pose as under `upright`."""
+    scores = {"none": 1.0, "fit": 0.5, "fit-raw": 0.6, "fit-turn0": 0.85}
+    angles = {"none": 0.0, "fit": 172.0, "fit-raw": 177.0, "fit-turn0": 13.0}
+    assert choose_pose(scores, "upright", angles) == ("fit", ["none", "fit"])
+    assert choose_pose(scores, "facing", angles) == ("fit-turn0", [])  # 0.85 < 0.9 x the stored pose's 1.0
+    assert choose_pose({**scores, "fit-turn0": 0.95}, "facing", angles) == ("none", [])
+    assert choose_pose({**scores, "fit-raw": 0.6}, "facing", {**angles, "fit-raw": FACING_LIMIT}) == ("fit-raw", ["none", "fit-raw"])
 
 
 def _faust_pair(data_root, a, b):
@@ -93,6 +108,19 @@ def test_auto_with_the_upright_prior_avoids_the_far_candidate(data_root, pair, c
     far = max(c["degrees_from_stored"] for c in info["align_candidates"].values())
     assert far > 150  # the half-turns were weighed and rejected
     assert set(info["align_candidates"]) >= {"none", "fit", "fit-trimmed", "fit-raw", "fit-turn0"}
+
+
+@pytest.mark.data
+def test_the_facing_prior_keeps_a_turned_map_from_turning_the_source(data_root):
+    """FAUST_r training pair 000/055: the wks map is turned, its fit lands 178 degrees from the stored
+    pose (and the oracle), and the upright rule takes it; `facing` keeps a pose near the oracle."""
+    s1, s2, truth = _faust_pair(data_root, "tr_reg_000", "tr_reg_055")
+    R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
+    off = {}
+    for prior in ("upright", "facing"):
+        _, _, info = align_source("auto", s1, s2, truth, prior=prior)
+        off[prior] = rotation_angle(np.asarray(info["align_rotation"]).T @ R_oracle)
+    assert off["upright"] > 150 and off["facing"] < 30
 
 
 @pytest.mark.data

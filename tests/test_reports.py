@@ -151,12 +151,13 @@ def test_pair_coverage_is_a_count_of_a_known_total(tiny_dataset, tmp_path, monke
 
 
 def test_labels_leave_out_the_prior_the_harness_resolved(tmp_path):
-    """`snk` on upright data resolves align_prior=protocol to upright: still labelled `snk` (README's
-    `--pairs-of snk`); a prior set against the protocol is shown."""
+    """`snk` on upright data resolves align_prior=protocol to facing: still labelled `snk` (README's
+    `--pairs-of snk`); a prior set against the protocol is shown, as runs stored before `facing` are."""
     from reports.tables import run_label
 
     assert run_label(plan_run("synthetic", "snk", out=tmp_path).spec) == "snk"
     assert run_label(plan_run("synthetic", "snk", {"align_prior": "none"}, out=tmp_path).spec) == "snk[align_prior=none]"
+    assert run_label(plan_run("synthetic", "snk", {"align_prior": "upright"}, out=tmp_path).spec) == "snk[align_prior=upright]"
     assert run_label(plan_run("synthetic", "nn-xyz", {"align": "auto"}, out=tmp_path).spec) == "nn-xyz[align=auto]"
 
 

@@ -48,10 +48,12 @@ def test_auto_alignment_rule_and_prior_are_part_of_the_run_key(tmp_path, monkeyp
     wks = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path, sets={"align": "wks"})
     assert auto.spec["align_rule"] == align.ALIGN_RULES["auto"] and "align_rule" not in wks.spec
     assert auto.rdir != wks.rdir and "wks (alignment)" in auto.spec["helpers"] and "wks (alignment)" in wks.spec["helpers"]
-    assert auto.cfg["align_prior"] == "upright"  # the synthetic protocol marks its shapes as stored upright
+    assert auto.cfg["align_prior"] == "facing"  # the synthetic protocol marks its shapes as stored upright, facing one way
     assert align.resolve_prior("protocol", {"pre_aligned": False}) == "none"  # SMAL_r, SHREC'19: any pose
     assert plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path,
                     sets={"align": "auto", "align_prior": "none"}).rdir != auto.rdir
+    assert plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path,  # the rule of runs stored before `facing`
+                    sets={"align": "auto", "align_prior": "upright"}).rdir != auto.rdir
     monkeypatch.setitem(align.ALIGN_RULES, "auto", "another rule")
     assert plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path, sets={"align": "auto"}).rdir != auto.rdir
 
