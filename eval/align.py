@@ -24,13 +24,16 @@ import dataclasses
 
 import numpy as np
 
+from baselines.symmetry import SYMMETRY_SAMPLES
+
 ALIGN_MODES = ("none", "oracle", "wks", "auto")
 WKS_MODES = ("wks", "auto")  # the modes that run the `wks` matcher (a helper of the run)
-# The pose hypotheses keep the mirror check's short ZoomOut on every vertex of shapes up to 6000
-# vertices (every remeshed benchmark): on 1000 samples a FAUST_r training pair (tr_reg_035/053) got a far
-# fit scored close enough to the stored pose to start a contest. Larger shapes (the original SHREC'19
-# scans, up to 60k vertices, where each full-resolution step costs seconds) run it on 6000 samples.
-ALIGN_WKS = {"mirror_samples": 6000}
+# The pose hypotheses keep the mirror check's short ZoomOut on every vertex of shapes up to the
+# self-symmetry's bound, 6000 vertices (every remeshed benchmark): on 1000 samples a FAUST_r training pair
+# (tr_reg_035/053) got a far fit scored close enough to the stored pose to start a contest. Larger shapes
+# (the original SHREC'19 scans, up to 60k vertices, where each full-resolution step costs seconds) run it
+# on that many samples, as the self-symmetry does.
+ALIGN_WKS = {"mirror_samples": SYMMETRY_SAMPLES}
 ALIGN_PRIORS = ("protocol", "facing", "upright", "none")
 UPRIGHT_MARGIN = 0.9  # chosen on FAUST_r and SCAPE_r training pairs (bench/align_check.py, docs/experiments.md)
 UPRIGHT_ANGLE = 45.0
