@@ -1,0 +1,88 @@
+"""How far the pose that `align=auto` picks lands from the oracle rotation under the `upright` rule and
+under `facing` with several turn limits, on training pairs; no SNK fit, only the alignment.
+
+    SNK_BENCH_DATA=DATA python bench/facing_check.py --dataset faust --pairs 60 --out FILE.jsonl [--limits 120,135,150,165]
+
+Per pair of a spread sample of the training split, FILE.jsonl gets (resumably) every hypothesis's
+angle from the stored pose and from the oracle (Procrustes on the ground truth) and its rms score;
+the summary re-applies `eval.align.choose_pose` to those scores. A pair sent to the pose contest is
+counted by the hypothesis the rule picked (the contest, an SNK fit from each side, is not run here).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def measure(dataset: str, pairs: int, out: Path) -> list[dict]:
+    from eval import datasets as ds
+    from eval.align import align_source, rigid_rotation, rotation_angle
+    from protocols import get_protocol
+
+    entry, root = get_protocol(dataset), ds.data_root()
+    rows = [json.loads(line) for line in out.read_text().splitlines()] if out.is_file() else []
+    done = {r["pair"] for r in rows}
+    for p in ds.spread_sample(ds.all_pairs(entry, root, "train")[0], pairs):
+        if p.id in done:
+            continue
+        s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
+        truth = ds.pair_truth(entry, root, p)
+        R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
+        t0 = time.perf_counter()
+        _, _, info = align_source("auto", s1, s2, truth, prior="upright")
+        cands = {k: {"stored": v["degrees_from_stored"], "score": v["score"],
+                     "off": rotation_angle(np.asarray(v["rotation"]).T @ R_oracle)}
+                 for k, v in info["align_candidates"].items()}
+        row = {"dataset": entry["name"], "pair": p.id, "cands": cands, "oracle_from_stored": rotation_angle(R_oracle),
+               "seconds": time.perf_counter() - t0}
+        with out.open("a") as fh:
+            fh.write(json.dumps(row) + "\n")
+        rows.append(row)
+        print(f"{p.id:<28} oracle {row['oracle_from_stored']:5.1f} from the stored pose; "
+              + " ".join(f"{k} {v['stored']:.0f}/{v['off']:.0f}" for k, v in cands.items()), flush=True)
+    return rows
+
+
+def summary(rows: list[dict], limits: list[float]) -> None:
+    import eval.align as align
+
+    print(f"\n{len(rows)} pairs; the oracle is at most {max(r['oracle_from_stored'] for r in rows):.0f} degrees "
+          "from the stored pose. Degrees of the picked hypothesis from the oracle:")
+    print(f"  {'rule':<14} {'mean':>6} {'>30':>4} {'>90':>4} {'contests':>9}")
+    keep = align.FACING_LIMIT
+    try:
+        for limit in [None, *limits]:
+            offs, contests = [], 0
+            for r in rows:
+                scores = {k: v["score"] for k, v in r["cands"].items()}
+                angles = {k: v["stored"] for k, v in r["cands"].items()}
+                if limit is not None:
+                    align.FACING_LIMIT = limit
+                choice, contest = align.choose_pose(scores, "upright" if limit is None else "facing", angles)
+                offs.append(r["cands"][choice]["off"])
+                contests += bool(contest)
+            offs = np.asarray(offs)
+            name = "upright" if limit is None else f"facing {limit:g}"
+            print(f"  {name:<14} {offs.mean():6.1f} {int((offs > 30).sum()):4d} {int((offs > 90).sum()):4d} {contests:9d}")
+    finally:
+        align.FACING_LIMIT = keep
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--dataset", default="faust")
+    ap.add_argument("--pairs", type=int, default=60)
+    ap.add_argument("--out", required=True, help="JSON lines, one a pair; a rerun resumes it")
+    ap.add_argument("--limits", default="120,135,150,165")
+    args = ap.parse_args()
+    rows = measure(args.dataset, args.pairs, Path(args.out))
+    summary(rows, [float(x) for x in args.limits.split(",")])
+
+
+if __name__ == "__main__":
+    main()
