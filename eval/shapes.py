@@ -50,9 +50,14 @@ class Shape:
         k_store = min(MAX_EIGS, self.n - 2)
         if k > k_store:
             raise ValueError(f"{self.name}: {k} eigenpairs asked, at most {k_store} are available")
-        arrays, meta = cached("spectral", self.key + f"-k{k_store}",
-                              lambda: laplacian_eigen(self.verts_unit, self.faces, k_store, self.source or self.name),
-                              expect={"evecs": (self.n, k_store), "mass": (self.n,), "evals": (k_store,)})
+        if "_spectral" not in self.__dict__:  # read once a shape (read-only): every matcher of a pair asks again
+            arrays, meta = cached("spectral", self.key + f"-k{k_store}",
+                                  lambda: laplacian_eigen(self.verts_unit, self.faces, k_store, self.source or self.name),
+                                  expect={"evecs": (self.n, k_store), "mass": (self.n,), "evals": (k_store,)})
+            for a in arrays.values():
+                a.flags.writeable = False
+            self.__dict__["_spectral"] = arrays, meta
+        arrays, meta = self.__dict__["_spectral"]
         self.timings["spectral_s"] = meta["seconds"]
         return arrays["evals"][:k], arrays["evecs"][:, :k], arrays["mass"]
 
