@@ -51,19 +51,21 @@ class MatchContext:
 
 
 def register(name: str, defaults: dict, description: str = "", kind: str = "ours",
-             before_option: dict | None = None, warmup: Callable[[], None] | None = None) -> Callable:
+             before_option: dict | None = None, warmup: Callable[[], None] | None = None,
+             ablation_of: str | None = None) -> Callable:
     """`kind`: "ours" for this project's implementations, "peer" for wrapped outside implementations,
     "imported" for maps made elsewhere (eval.score). `before_option`: for options added after runs
     were stored, the value a configuration without the key ran with (reports label such runs by it).
     `warmup`: once-a-process work (lazy library imports) run before the first pair, so that no row's
-    seconds include it."""
+    seconds include it. `ablation_of`: the method this one is an ablation of (the reports' ablation
+    table sets the two side by side on the same pairs)."""
     def deco(fn: Callable) -> Callable:
         known = MATCHERS.get(name)
         if known is not None and (known["fn"].__module__, known["fn"].__qualname__) != (fn.__module__, fn.__qualname__):
             raise ValueError(f"method name {name!r} is taken (by {known['fn'].__module__}.{known['fn'].__qualname__})")
         MATCHERS[name] = {"fn": fn, "defaults": dict(defaults), "description": description, "kind": kind,
                           "takes_ctx": "ctx" in inspect.signature(fn).parameters,
-                          "before_option": dict(before_option or {}), "warmup": warmup}
+                          "before_option": dict(before_option or {}), "warmup": warmup, "ablation_of": ablation_of}
         return fn
     return deco
 

@@ -13,6 +13,7 @@ from pathlib import Path
 HERE = Path(__file__).parent
 PUBLISHED = HERE / "published_results.csv"  # the SNK paper's tables 1 and 2
 LATER = HERE / "later_results.csv"  # later papers on the same datasets, each row with its source
+ABLATIONS_QUOTED = HERE / "published_ablations.csv"  # the SNK paper's supplementary ablation tables, by our method names
 
 
 def _folders() -> list[Path]:

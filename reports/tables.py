@@ -10,9 +10,9 @@ import pandas as pd
 
 from eval import store
 from eval.align import DEFAULT_POSE_CONTEST, resolve_prior
-from eval.matchers import get_matcher
+from eval.matchers import available, get_matcher
 from eval.metrics import summarise_run
-from protocols import LATER, PUBLISHED, all_protocols, get_protocol
+from protocols import ABLATIONS_QUOTED, LATER, PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
 QUOTED_DATASET = {"SHREC19_r": "SHREC19_r_rebuilt"}
@@ -238,6 +238,36 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines)
 
 
+def ablation_table(out: Path) -> pd.DataFrame:
+    """Every stored run of a registered ablation (at its defaults) beside its base method on the same
+    pairs: per dataset, the ablation's mean, the base method's mean over the pairs the ablation has
+    finished, and the paper's number where it quotes one. Empty without such runs."""
+    ablations = {name: m["ablation_of"] for name, m in available().items() if m.get("ablation_of")}
+    runs = store.read_runs(out)
+    by_label: dict[tuple[str, str], store.StoredRun] = {}
+    for run in runs:  # the largest run of each label and dataset
+        key = (run_label(run.spec), run_dataset_label(run.spec))
+        if run.spec.get("split", "test") == "test" and (key not in by_label or len(run.ok) > len(by_label[key].ok)):
+            by_label[key] = run
+    quoted = pd.read_csv(ABLATIONS_QUOTED)
+    quoted = {(m, d): v for m, d, v in zip(quoted["method"], quoted["dataset"], quoted["mean_geodesic_error_x100"])}
+    records = []
+    for (label, col), run in sorted(by_label.items()):
+        base = ablations.get(label)
+        if base is None or (base, col) not in by_label:
+            continue
+        ids = {r["pair_id"] for r in run.ok} & {r["pair_id"] for r in by_label[(base, col)].ok}
+        if not ids:
+            continue
+        mean = lambda r: summarise_run(r.only(ids), len(ids))["mean_error_x100"]  # as the leaderboard pools it
+        dataset = run.spec["dataset"]
+        records.append({"dataset": col, "method": label, "pairs": len(ids), "mean_error_x100": mean(run),
+                        f"{base} on the same pairs": mean(by_label[(base, col)]),
+                        "paper": quoted.get((label, dataset), np.nan),
+                        f"paper, {base}": quoted.get((base, dataset), np.nan)})
+    return pd.DataFrame.from_records(records)
+
+
 def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str | None = None,
            heading_level: int = 2, with_details: bool = True) -> str:
     wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"), pairs_of=pairs_of)
@@ -258,7 +288,12 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
     board = f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n"
     if not with_details:
         return board
-    return (f"{board}\n{h} Measured runs\n\n"
+    abl = ablation_table(out)
+    abl_md = ("" if not len(abl) else
+              f"\n{h} Ablations\n\nEach registered ablation of `snk` at its defaults beside `snk` on the pairs both have "
+              "finished (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r, its full configuration).\n\n"
+              f"{to_markdown(abl)}\n")
+    return (f"{board}{abl_md}\n{h} Measured runs\n\n"
             f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "
             f"ci95: bootstrap over pairs when a run covers a sample; seconds per pair = preprocessing + matching."
             + (f" Every run restricted to the pairs that {pairs_of} has finished." if pairs_of else "") + "\n\n"

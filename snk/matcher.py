@@ -178,4 +178,5 @@ register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: narrower netwo
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100",
          before_option={"decoder_mlp": 512}, warmup=warm_optimiser_import)(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution
-    register(_name, {**FAST_DEFAULTS, **_over}, _desc, before_option=BEFORE_OPTION, warmup=warm_optimiser_import)(match_snk)
+    register(_name, {**FAST_DEFAULTS, **_over}, _desc, before_option=BEFORE_OPTION, warmup=warm_optimiser_import,
+             ablation_of="snk")(match_snk)

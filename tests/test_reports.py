@@ -191,3 +191,37 @@ def test_quoted_rows_hold_later_papers_with_sources_and_mark_gt_aligned_zero_sho
     ulrssm = q[q["method"].str.startswith("ULRSSM")]
     assert set(ulrssm["method"]) == {"ULRSSM (unsupervised)"} and len(ulrssm) == 4
     assert ulrssm.set_index("dataset").loc["SMAL_r", "mean_error_x100"] == 3.9
+
+
+def test_ablation_table_sets_each_ablation_beside_its_method_on_the_same_pairs(tmp_path, monkeypatch):
+    """A registered ablation's run sits beside its base method restricted to the ablation's pairs; the
+    paper's supplementary numbers are quoted by our method names."""
+    import numpy as np
+    import pandas as pd
+
+    from baselines.matchers import match_nn_xyz
+    from eval import matchers, store
+    from protocols import ABLATIONS_QUOTED
+    from reports.tables import ablation_table
+
+    def reversed_map(shape1, shape2, cfg):  # a deliberately bad map: the nearest-neighbour map read backwards
+        out = match_nn_xyz(shape1, shape2, cfg)
+        return {"p2p_21": out["p2p_21"][::-1].copy()}
+
+    monkeypatch.setitem(matchers.MATCHERS, "nn-xyz-reversed", {
+        **matchers.get_matcher("nn-xyz"), "fn": reversed_map, "ablation_of": "nn-xyz", "description": "test ablation"})
+    base = plan_run("synthetic", "nn-xyz", pairs=4, out=tmp_path)
+    execute(base, progress=False)
+    rows = {r["pair_id"]: r for r in store.load_rows(base.rdir)}
+    two = sorted(rows)[1:3]
+    for pid in two:
+        execute(plan_run("synthetic", "nn-xyz-reversed", pair=pid.replace("__", ","), out=tmp_path), progress=False)
+    table = ablation_table(tmp_path)
+    assert list(table["method"]) == ["nn-xyz-reversed"] and table["pairs"].iloc[0] == 2
+    same_pairs = table["nn-xyz on the same pairs"].iloc[0]
+    assert abs(same_pairs - np.mean([rows[p]["mean_error_x100"] for p in two])) < 1e-9  # equal point counts
+    assert table["mean_error_x100"].iloc[0] > same_pairs + 1.0  # the reversed map is far worse
+    assert "## Ablations" in render(tmp_path, "md") and "## Ablations" not in render(tmp_path, "md", with_details=False)
+    quoted = pd.read_csv(ABLATIONS_QUOTED)
+    registered = {n for n, m in matchers.available().items() if m.get("ablation_of") == "snk"}
+    assert set(quoted["method"]) == registered | {"snk"} and len(registered) == 10
