@@ -30,7 +30,8 @@ def score(entry, root, pair, shape1, p2p_21, truth) -> float:
 def main() -> None:
     from eval import datasets as ds
     from eval.align import align_source, resolve_prior, rigid_rotation, rotation_angle
-    from eval.matchers import parse_value, resolve_config
+    from eval.cli import parse_sets
+    from eval.matchers import resolve_config
     from protocols import get_protocol
     from snk.matcher import fit_copies, output_map
 
@@ -45,7 +46,7 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
-    sets = {k: parse_value(v) for k, v in (s.split("=", 1) for s in args.sets)}
+    sets = parse_sets(tuple(args.sets))  # rejects malformed items as the CLI does
     entry, root = get_protocol(args.dataset), ds.data_root()
     pairs = ds.spread_sample(ds.all_pairs(entry, root, args.split)[0], args.pairs)
     out = Path(args.out)

@@ -20,7 +20,8 @@ def main() -> None:
     from torch.profiler import ProfilerActivity, profile
 
     from eval import datasets as ds
-    from eval.matchers import parse_value, resolve_config
+    from eval.cli import parse_sets
+    from eval.matchers import resolve_config
     from protocols import get_protocol
     from snk.matcher import coarse_copy, pair_arrays
     from snk.optimize import fit_pair
@@ -37,7 +38,7 @@ def main() -> None:
     args = ap.parse_args()
     entry, root = get_protocol(args.dataset), ds.data_root()
     a, b = args.pair.split(",")
-    sets = {k: parse_value(v) for k, v in (kv.split("=", 1) for kv in args.sets)}
+    sets = parse_sets(tuple(args.sets))  # rejects malformed items as the CLI does
     cfg = resolve_config("snk", {**sets, "threads": args.threads, "patience": 10**9})
     copies = [coarse_copy(ds.load_shape(entry, root, name), cfg["coarse_verts"]) for name in (a, b)]
     a1, a2 = (pair_arrays(c, cfg) for c in copies)

@@ -146,8 +146,6 @@ def rotated(shape, R: np.ndarray):
     """A copy of the shape with its centred unit-area vertices rotated; operators are reused (same key)."""
     out = dataclasses.replace(shape, verts=shape.verts_unit @ R, timings=dict(shape.timings))
     out.__dict__["key"] = shape.key  # rotation and the unit-area normalisation leave the spectrum unchanged
-    if "_spectral" in shape.__dict__:
-        out.__dict__["_spectral"] = shape.__dict__["_spectral"]
     return out
 
 

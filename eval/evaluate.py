@@ -94,6 +94,8 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         gt = ds.pair_truth(plan.entry, plan.root, pair)
         load_s = time.perf_counter() - t0
         seed_everything(int(plan.cfg.get("seed", 0)))
+        for s in (s1, s2):  # shapes are shared between pairs (eval.datasets): this pair's computing only
+            s.timings.pop("spectral_now_s", None)
         with PeakRSS(options.timeout_s, options.max_mem_mb) as mem:
             t1 = time.perf_counter()
             s1_in, s2_in, align_info = s1, s2, {}
@@ -104,8 +106,11 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
             out, align_info = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}
-        # Spectral operators count as preprocessing at the cost they had when computed, cached or not.
+        # Spectral operators count as preprocessing at the cost they had when computed, cached or not;
+        # computed in this pair, that cost lies inside the match's wall time and is taken out of it.
         spectral_s = s1.timings.get("spectral_s", 0.0) + s2.timings.get("spectral_s", 0.0)
+        spectral_now = s1.timings.get("spectral_now_s", 0.0) + s2.timings.get("spectral_now_s", 0.0)
+        match_wall -= spectral_now
         extra_pre = float(info.get("preprocess_s", 0.0))
         t2 = time.perf_counter()
         src, rows = s1.geodesics(ds.eval_sources(plan.entry, plan.root, pair.shape1), plan.geodesic)

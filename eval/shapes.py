@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -11,11 +12,17 @@ import scipy.sparse.linalg as sla
 
 from snk.geometry import edge_graph, face_areas
 
-from .cache import cached, content_key
+from .cache import cache_root, cached, content_key
 from .io import DataError, component_labels
 
 MAX_EIGS = 200
 GEODESIC_SOLVERS = ("heat", "dijkstra", "exact")
+
+
+# The eigenpairs of the last shapes asked for, read-only: every matcher of a pair asks again, and a
+# pair's rotated copies share their shape's key. Two entries: one pair's shapes (96 MB each at 60k).
+SPECTRAL_MEMO_SIZE = 2
+_SPECTRAL_MEMO: OrderedDict = OrderedDict()
 
 
 @dataclass(eq=False)
@@ -50,14 +57,22 @@ class Shape:
         k_store = min(MAX_EIGS, self.n - 2)
         if k > k_store:
             raise ValueError(f"{self.name}: {k} eigenpairs asked, at most {k_store} are available")
-        if "_spectral" not in self.__dict__:  # read once a shape (read-only): every matcher of a pair asks again
-            arrays, meta = cached("spectral", self.key + f"-k{k_store}",
+        key = self.key + f"-k{k_store}"
+        memo_key = (str(cache_root()), key)
+        if memo_key in _SPECTRAL_MEMO:
+            _SPECTRAL_MEMO.move_to_end(memo_key)
+        else:
+            arrays, meta = cached("spectral", key,
                                   lambda: laplacian_eigen(self.verts_unit, self.faces, k_store, self.source or self.name),
                                   expect={"evecs": (self.n, k_store), "mass": (self.n,), "evals": (k_store,)})
+            if meta.pop("computed_now", False):  # spent inside whatever timed window asked first
+                self.timings["spectral_now_s"] = meta["seconds"]
             for a in arrays.values():
                 a.flags.writeable = False
-            self.__dict__["_spectral"] = arrays, meta
-        arrays, meta = self.__dict__["_spectral"]
+            _SPECTRAL_MEMO[memo_key] = arrays, meta
+            while len(_SPECTRAL_MEMO) > SPECTRAL_MEMO_SIZE:
+                _SPECTRAL_MEMO.popitem(last=False)
+        arrays, meta = _SPECTRAL_MEMO[memo_key]
         self.timings["spectral_s"] = meta["seconds"]
         return arrays["evals"][:k], arrays["evecs"][:, :k], arrays["mass"]
 

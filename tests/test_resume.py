@@ -51,6 +51,7 @@ def test_sigkill_then_rerun_loses_nothing(tmp_path):
 
 
 def test_corrupt_cache_is_recomputed(tmp_path, monkeypatch):
+    from eval import shapes
     from eval.cache import cache_root
     from eval.shapes import Shape
     from eval.synthetic import make_shape
@@ -63,6 +64,7 @@ def test_corrupt_cache_is_recomputed(tmp_path, monkeypatch):
     files[0].write_bytes(files[0].read_bytes()[:1000])  # truncated, as by a crash or a full disk
     import pytest
 
+    shapes._SPECTRAL_MEMO.clear()  # a new process: nothing held in memory, the file is read again
     with pytest.warns(UserWarning, match="unusable"):
         ev2, phi2, _ = Shape("blob_00", *make_shape("blob_00")[:2]).spectral(50)
     np.testing.assert_allclose(ev, ev2)

@@ -199,3 +199,25 @@ def test_matchers_that_take_ctx_get_the_pair_scratch_folder_and_quiet_flag(tmp_p
         assert store.load_rows(quiet.rdir)[0]["info"]["quiet"] is True
     finally:
         matchers.MATCHERS.pop("ctx-probe", None)
+
+
+def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
+    """A pair that computes its shapes' eigenpairs (an empty cache) reports the same seconds as one that
+    reads them back: their cost is preprocessing, recorded once, not also a second time inside the
+    match's wall time."""
+    import time
+
+    from eval import shapes
+
+    slow = shapes.laplacian_eigen
+    monkeypatch.setattr(shapes, "laplacian_eigen", lambda *a, **k: (time.sleep(1.0), slow(*a, **k))[1])
+    monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
+    totals = {}
+    for name in ("cold", "warm"):
+        shapes._SPECTRAL_MEMO.clear()
+        plan = plan_run("synthetic", "wks", pairs=1, out=tmp_path / name)
+        execute(plan, progress=False)
+        row = next(iter(store.load_rows(plan.rdir)))
+        assert row["timings"]["preprocess_s"] > 2.0  # two shapes, a second each, cached or not
+        totals[name] = row["timings"]["total_s"]
+    assert abs(totals["cold"] - totals["warm"]) < 0.5, totals
