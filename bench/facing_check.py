@@ -4,7 +4,8 @@ under `facing` with several turn limits, on training pairs; no SNK fit, only the
     SNK_BENCH_DATA=DATA python bench/facing_check.py --dataset faust --pairs 60 --out FILE.jsonl [--limits 120,135,150,165]
 
 Per pair of a spread sample of the training split, FILE.jsonl gets (resumably) every hypothesis's
-angle from the stored pose and from the oracle (Procrustes on the ground truth) and its rms score;
+angle from the stored pose and from the oracle (Procrustes on the ground truth), its rms score and
+its rotation;
 the summary re-applies `eval.align.choose_pose` to those scores. A pair sent to the pose contest is
 counted by the hypothesis the rule picked (the contest, an SNK fit from each side, is not run here).
 """
@@ -35,7 +36,7 @@ def measure(dataset: str, pairs: int, out: Path) -> list[dict]:
         R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
         t0 = time.perf_counter()
         _, _, info = align_source("auto", s1, s2, truth, prior="upright")
-        cands = {k: {"stored": v["degrees_from_stored"], "score": v["score"],
+        cands = {k: {"stored": v["degrees_from_stored"], "score": v["score"], "rotation": v["rotation"],
                      "off": rotation_angle(np.asarray(v["rotation"]).T @ R_oracle)}
                  for k, v in info["align_candidates"].items()}
         row = {"dataset": entry["name"], "pair": p.id, "cands": cands, "oracle_from_stored": rotation_angle(R_oracle),
