@@ -105,11 +105,11 @@ def choose_pose(scores: dict, prior: str, angles: dict | None = None, contest: s
     """(choice, contest). Without a prior (`none`): the lowest-scoring hypothesis. Under the upright prior
     the stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN times the stored pose's
     score; `facing` applies that rule to the hypotheses within FACING_LIMIT degrees of the stored pose
-    (`angles`, degrees from it). The contest lists hypotheses that a matcher reporting an objective of its own weighs against
-    each other (the harness runs it from each; eval.evaluate): with `far`, an upright winner turned more
-    than UPRIGHT_ANGLE degrees from the stored pose (`angles`) against the stored pose; with `turns`, in
-    addition, a winner without a prior against the fit's half-turn about the target's long axis (the
-    left-right and front-back swap that a turned map gives); `off`: none."""
+    (`angles`, degrees from it). The contest lists hypotheses that a matcher reporting an objective of
+    its own weighs against each other (the harness runs it from each; eval.evaluate): with `far`, an
+    upright winner turned more than UPRIGHT_ANGLE degrees from the stored pose against the stored pose;
+    with `turns`, in addition, a winner without a prior against the fit's half-turn about the target's
+    long axis (the left-right and front-back swap that a turned map gives); `off`: none."""
     if contest not in POSE_CONTESTS:
         raise ValueError(f"unknown pose_contest {contest!r}; choose from {', '.join(POSE_CONTESTS)}")
     if prior not in ALIGN_PRIORS or prior == "protocol":
