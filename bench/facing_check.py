@@ -5,8 +5,7 @@ under `facing` with several turn limits, on training pairs; no SNK fit, only the
 
 Per pair of a spread sample of the training split, FILE.jsonl gets (resumably) every hypothesis's
 angle from the stored pose and from the oracle (Procrustes on the ground truth), its rms score and
-its rotation;
-the summary re-applies `eval.align.choose_pose` to those scores. A pair sent to the pose contest is
+its rotation; the summary re-applies `eval.align.choose_pose` to those scores. A pair sent to the pose contest is
 counted by the hypothesis the rule picked (the contest, an SNK fit from each side, is not run here).
 """
 
@@ -50,28 +49,25 @@ def measure(dataset: str, pairs: int, out: Path) -> list[dict]:
 
 
 def summary(rows: list[dict], limits: list[float]) -> None:
-    import eval.align as align
+    from eval.align import choose_pose
 
     print(f"\n{len(rows)} pairs; the oracle is at most {max(r['oracle_from_stored'] for r in rows):.0f} degrees "
           "from the stored pose. Degrees of the picked hypothesis from the oracle:")
     print(f"  {'rule':<14} {'mean':>6} {'>30':>4} {'>90':>4} {'contests':>9}")
-    keep = align.FACING_LIMIT
-    try:
-        for limit in [None, *limits]:
-            offs, contests = [], 0
-            for r in rows:
-                scores = {k: v["score"] for k, v in r["cands"].items()}
-                angles = {k: v["stored"] for k, v in r["cands"].items()}
-                if limit is not None:
-                    align.FACING_LIMIT = limit
-                choice, contest = align.choose_pose(scores, "upright" if limit is None else "facing", angles)
-                offs.append(r["cands"][choice]["off"])
-                contests += bool(contest)
-            offs = np.asarray(offs)
-            name = "upright" if limit is None else f"facing {limit:g}"
-            print(f"  {name:<14} {offs.mean():6.1f} {int((offs > 30).sum()):4d} {int((offs > 90).sum()):4d} {contests:9d}")
-    finally:
-        align.FACING_LIMIT = keep
+    for limit in [None, *limits]:
+        offs, contests = [], 0
+        for r in rows:
+            scores = {k: v["score"] for k, v in r["cands"].items()}
+            angles = {k: v["stored"] for k, v in r["cands"].items()}
+            if limit is None:
+                choice, contest = choose_pose(scores, "upright", angles)
+            else:
+                choice, contest = choose_pose(scores, "facing", angles, facing_limit=limit)
+            offs.append(r["cands"][choice]["off"])
+            contests += bool(contest)
+        offs = np.asarray(offs)
+        name = "upright" if limit is None else f"facing {limit:g}"
+        print(f"  {name:<14} {offs.mean():6.1f} {int((offs > 30).sum()):4d} {int((offs > 90).sum()):4d} {contests:9d}")
 
 
 def main() -> None:

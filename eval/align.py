@@ -101,10 +101,11 @@ def pose_hypotheses(x1: np.ndarray, x2: np.ndarray, p2p_direct: np.ndarray, p2p_
     return cands
 
 
-def choose_pose(scores: dict, prior: str, angles: dict | None = None, contest: str = DEFAULT_POSE_CONTEST) -> tuple[str, list[str]]:
+def choose_pose(scores: dict, prior: str, angles: dict | None = None, contest: str = DEFAULT_POSE_CONTEST,
+                facing_limit: float = FACING_LIMIT) -> tuple[str, list[str]]:
     """(choice, contest). Without a prior (`none`): the lowest-scoring hypothesis. Under the upright prior
     the stored pose is kept unless the best hypothesis scores below UPRIGHT_MARGIN times the stored pose's
-    score; `facing` applies that rule to the hypotheses within FACING_LIMIT degrees of the stored pose
+    score; `facing` applies that rule to the hypotheses within `facing_limit` degrees of the stored pose
     (`angles`, degrees from it). The contest lists hypotheses that a matcher reporting an objective of
     its own weighs against each other (the harness runs it from each; eval.evaluate): with `far`, an
     upright winner turned more than UPRIGHT_ANGLE degrees from the stored pose against the stored pose;
@@ -117,7 +118,7 @@ def choose_pose(scores: dict, prior: str, angles: dict | None = None, contest: s
     if prior == "facing":
         if angles is None:
             raise ValueError("the facing prior needs each hypothesis's angle from the stored pose")
-        scores = {k: v for k, v in scores.items() if k == "none" or angles[k] <= FACING_LIMIT}
+        scores = {k: v for k, v in scores.items() if k == "none" or angles[k] <= facing_limit}
     best = min(scores, key=scores.get)
     if prior == "none":
         rival = "fit-turn0" if best != "fit-turn0" else "fit"

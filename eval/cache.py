@@ -36,7 +36,8 @@ def cached(kind: str, key: str, compute: Callable[[], dict], expect: dict | None
     """Arrays for (kind, key), computed once and stored; returns (arrays, meta).
 
     `meta` holds the seconds the computation took when it ran, so a cache hit can still report the
-    true preprocessing cost, and `computed_now` when it ran in this call. `expect` maps array names to shapes that a valid file must have.
+    true preprocessing cost, and `computed_now` when it ran in this call. `expect` maps array names to
+    shapes that a valid file must have.
     """
     path = cache_root() / kind / f"{key}.npz"
     if path.is_file():
