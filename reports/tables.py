@@ -82,14 +82,19 @@ def total_pairs(dataset: str, split: str = "test", data_root: str | None = None)
         return None
 
 
+def largest_runs(runs: list[store.StoredRun], label: str) -> dict[str, store.StoredRun]:
+    """Dataset column -> the run labelled `label` with the most finished pairs there."""
+    best: dict[str, store.StoredRun] = {}
+    for run in runs:
+        col = run_dataset_label(run.spec)
+        if run_label(run.spec) == label and run.ok and (col not in best or len(run.ok) > len(best[col].ok)):
+            best[col] = run
+    return best
+
+
 def pairs_finished_by(runs: list[store.StoredRun], label: str) -> dict[str, set]:
     """Dataset column -> ids of the pairs the run `label` has finished (its largest run, if several)."""
-    ref: dict[str, set] = {}
-    for run in runs:
-        ids, col = {r["pair_id"] for r in run.ok}, run_dataset_label(run.spec)
-        if run_label(run.spec) == label and len(ids) > len(ref.get(col, ())):
-            ref[col] = ids
-    return ref
+    return {col: {r["pair_id"] for r in run.ok} for col, run in largest_runs(runs, label).items()}
 
 
 def summarised_runs(out: Path, pairs_of: str | None = None) -> list[tuple[store.StoredRun, dict]]:
@@ -243,28 +248,24 @@ def ablation_table(out: Path) -> pd.DataFrame:
     pairs: per dataset, the ablation's mean, the base method's mean over the pairs the ablation has
     finished, and the paper's number where it quotes one. Empty without such runs."""
     ablations = {name: m["ablation_of"] for name, m in available().items() if m.get("ablation_of")}
-    runs = store.read_runs(out)
-    by_label: dict[tuple[str, str], store.StoredRun] = {}
-    for run in runs:  # the largest run of each label and dataset
-        key = (run_label(run.spec), run_dataset_label(run.spec))
-        if run.spec.get("split", "test") == "test" and (key not in by_label or len(run.ok) > len(by_label[key].ok)):
-            by_label[key] = run
+    runs = [r for r in store.read_runs(out) if r.spec.get("split", "test") == "test"]
     quoted = pd.read_csv(ABLATIONS_QUOTED)
     quoted = {(m, d): v for m, d, v in zip(quoted["method"], quoted["dataset"], quoted["mean_geodesic_error_x100"])}
     records = []
-    for (label, col), run in sorted(by_label.items()):
-        base = ablations.get(label)
-        if base is None or (base, col) not in by_label:
-            continue
-        ids = {r["pair_id"] for r in run.ok} & {r["pair_id"] for r in by_label[(base, col)].ok}
-        if not ids:
-            continue
-        mean = lambda r: summarise_run(r.only(ids), len(ids))["mean_error_x100"]  # as the leaderboard pools it
-        dataset = run.spec["dataset"]
-        records.append({"dataset": col, "method": label, "pairs": len(ids), "mean_error_x100": mean(run),
-                        f"{base} on the same pairs": mean(by_label[(base, col)]),
-                        "paper": quoted.get((label, dataset), np.nan),
-                        f"paper, {base}": quoted.get((base, dataset), np.nan)})
+    for label, base in sorted(ablations.items()):
+        bases = largest_runs(runs, base)
+        for col, run in sorted(largest_runs(runs, label).items()):
+            if col not in bases:
+                continue
+            ids = {r["pair_id"] for r in run.ok} & {r["pair_id"] for r in bases[col].ok}
+            if not ids:
+                continue
+            mean = lambda r: summarise_run(r.only(ids), len(ids))["mean_error_x100"]  # as the leaderboard pools it
+            dataset = run.spec["dataset"]
+            records.append({"dataset": col, "method": label, "pairs": len(ids), "mean_error_x100": mean(run),
+                            f"{base} on the same pairs": mean(bases[col]),
+                            "paper": quoted.get((label, dataset), np.nan),
+                            f"paper, {base}": quoted.get((base, dataset), np.nan)})
     return pd.DataFrame.from_records(records)
 
 
