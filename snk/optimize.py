@@ -30,8 +30,11 @@ def sparse_to_torch(A: sp.spmatrix, device, dtype) -> torch.Tensor:
 
 
 def shape_tensors(arrays: dict, cfg: dict, device, dtype) -> dict:
-    """Per-shape arrays (xyz, faces, mass, evals, evecs, gradX, gradY, normals, edges, input) as tensors."""
-    T = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype, device=device)  # noqa: E731
+    """Per-shape arrays (xyz, faces, mass, evals, evecs, gradX, gradY, normals, edges, input) as tensors.
+
+    Read-only arrays (the shapes' shared eigenpairs) are copied: a tensor must not alias memory that
+    numpy has marked unwritable."""
+    T = lambda a: torch.as_tensor(np.require(a, requirements="W"), dtype=dtype, device=device)  # noqa: E731
     k_eig = cfg["k_eig"]
     out = {
         "xyz": T(arrays["xyz"]), "faces": torch.as_tensor(arrays["faces"], dtype=torch.long, device=device),

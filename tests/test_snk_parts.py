@@ -174,3 +174,19 @@ def test_restarts_keep_the_fit_with_the_lowest_loss_of_its_own():
     assert res["fit"]["info"]["best_loss"] == min(losses)
     single = fit_copies(s1, s2, {**cfg, "restarts": 1, "seed": cfg["seed"] + int(np.argmin(losses))})
     assert np.array_equal(single["fit"]["X3"], res["fit"]["X3"])  # the kept fit is that seed's own fit
+
+
+def test_shape_tensors_copy_read_only_eigenpairs(blob):
+    """The shapes' memoised eigenpairs are read-only: the fit's tensors must own their memory, with no
+    warning about aliasing an unwritable array."""
+    import warnings
+
+    s = blob[0]
+    cfg = dict(SNK_DEFAULTS)
+    arrays = pair_arrays(s, cfg)
+    assert not arrays["evecs"].flags.writeable  # as the eigenpair memo hands them out
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t = shape_tensors(arrays, cfg, "cpu", torch.float64)
+    t["evecs"][0, 0] += 1.0
+    assert t["evecs"][0, 0] != arrays["evecs"][0, 0]
