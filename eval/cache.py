@@ -7,6 +7,7 @@ import json
 import os
 import time
 import warnings
+from collections import OrderedDict
 from pathlib import Path
 from typing import Callable
 
@@ -32,13 +33,51 @@ def content_key(*arrays: np.ndarray, extra: str = "") -> str:
     return h.hexdigest()[:20]
 
 
-def cached(kind: str, key: str, compute: Callable[[], dict], expect: dict | None = None) -> tuple[dict, dict]:
+def code_key(*modules) -> str:
+    """A key of the source files of these modules: results they compute, stored under it, are not
+    reused once their code has changed."""
+    h = hashlib.sha1()
+    for m in modules:
+        h.update(Path(m.__file__).read_bytes())
+    return h.hexdigest()[:12]
+
+
+# Results of `cached(..., memo=N)` held in this process, per kind: the last N, read-only.
+_MEMO: dict[str, OrderedDict] = {}
+
+
+def clear_memo() -> None:
+    """Forget what this process holds in memory (as a new process would); the files stay."""
+    _MEMO.clear()
+
+
+def cached(kind: str, key: str, compute: Callable[[], dict], expect: dict | None = None,
+           memo: int = 0) -> tuple[dict, dict]:
     """Arrays for (kind, key), computed once and stored; returns (arrays, meta).
 
     `meta` holds the seconds the computation took when it ran, so a cache hit can still report the
     true preprocessing cost, and `computed_now` when it ran in this call. `expect` maps array names to
-    shapes that a valid file must have.
+    shapes that a valid file must have. With `memo`, the last `memo` results of this kind stay in the
+    process as read-only arrays, so that consecutive pairs sharing a shape read its file once; the
+    oldest is dropped before a new one is read, so at most `memo` are held at any time.
     """
+    if not memo:
+        return _cached(kind, key, compute, expect)
+    held = _MEMO.setdefault(kind, OrderedDict())
+    mkey = (str(cache_root()), key)
+    if mkey in held:
+        held.move_to_end(mkey)
+        return held[mkey]
+    while len(held) >= memo:
+        held.popitem(last=False)
+    arrays, meta = _cached(kind, key, compute, expect)
+    for a in arrays.values():
+        a.flags.writeable = False
+    held[mkey] = arrays, {k: v for k, v in meta.items() if k != "computed_now"}
+    return arrays, meta
+
+
+def _cached(kind: str, key: str, compute: Callable[[], dict], expect: dict | None) -> tuple[dict, dict]:
     path = cache_root() / kind / f"{key}.npz"
     if path.is_file():
         try:

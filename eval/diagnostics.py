@@ -13,12 +13,22 @@ so neither check sees it; they catch mirrored and broken maps.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 
 import numpy as np
 
 from snk.geometry import face_normals_areas, vertex_normals
 
+from .cache import content_key
+
 DISTORTION_SAMPLES = 40
+# Heat-method solvers of the last meshes, by content: building one (its factorisations) was half of a
+# 5k pair's distortion check, and consecutive pairs share their target; four cover a pair and its
+# rotated copies.
+SOLVER_MEMO_SIZE = 4
+_SOLVERS: OrderedDict = OrderedDict()
+SAMPLE_MEMO_SIZE = 2000
+_SAMPLES: dict = {}
 
 
 def outward_faces(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -59,20 +69,43 @@ def farthest_points(verts: np.ndarray, m: int) -> np.ndarray:
     return np.asarray(idx, dtype=np.int64)
 
 
-def _heat_distances(verts: np.ndarray, faces: np.ndarray, sources: np.ndarray) -> np.ndarray:
+def _heat_solver(verts: np.ndarray, faces: np.ndarray):
     import potpourri3d as pp3d
 
-    solver = pp3d.MeshHeatMethodDistanceSolver(verts, faces)
+    key = content_key(np.asarray(verts, dtype=np.float64), np.asarray(faces, dtype=np.int64))
+    if key in _SOLVERS:
+        _SOLVERS.move_to_end(key)
+    else:
+        while len(_SOLVERS) >= SOLVER_MEMO_SIZE:
+            _SOLVERS.popitem(last=False)
+        _SOLVERS[key] = pp3d.MeshHeatMethodDistanceSolver(verts, faces)
+    return _SOLVERS[key]
+
+
+def _heat_distances(verts: np.ndarray, faces: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    solver = _heat_solver(verts, faces)
     return np.stack([solver.compute_distance(int(s)) for s in sources])
+
+
+def source_sample(verts: np.ndarray, faces: np.ndarray, samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """The farthest-point sample of a source mesh and its (samples x samples) geodesic distances; a
+    few KB a mesh, kept for the process, since a shape is the source of many pairs."""
+    key = (content_key(np.asarray(verts, dtype=np.float64), np.asarray(faces, dtype=np.int64)), samples)
+    if key not in _SAMPLES:
+        if len(_SAMPLES) >= SAMPLE_MEMO_SIZE:
+            _SAMPLES.pop(next(iter(_SAMPLES)))
+        pts = farthest_points(verts, samples)
+        _SAMPLES[key] = pts, _heat_distances(verts, faces, pts)[:, pts]
+    return _SAMPLES[key]
 
 
 def geodesic_distortion(p2p_21: np.ndarray, verts1: np.ndarray, faces1: np.ndarray, area1: float,
                         verts2: np.ndarray, faces2: np.ndarray, area2: float,
                         samples: int = DISTORTION_SAMPLES) -> float:
     """Mean absolute difference of scaled geodesic distances between sampled source points and their images."""
-    pts2 = farthest_points(verts2, samples)
+    pts2, d2 = source_sample(verts2, faces2, samples)
+    d2 = d2 / np.sqrt(area2)
     img = p2p_21[pts2]
-    d2 = _heat_distances(verts2, faces2, pts2)[:, pts2] / np.sqrt(area2)
     uniq, inv = np.unique(img, return_inverse=True)
     d1 = _heat_distances(verts1, faces1, uniq)[:, uniq][np.ix_(inv, inv)] / np.sqrt(area1)
     iu = np.triu_indices(len(pts2), 1)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -12,17 +11,18 @@ import scipy.sparse.linalg as sla
 
 from snk.geometry import edge_graph, face_areas
 
-from .cache import cache_root, cached, content_key
+from .cache import cached, content_key
 from .io import DataError, component_labels
 
 MAX_EIGS = 200
 GEODESIC_SOLVERS = ("heat", "dijkstra", "exact")
 
 
-# The eigenpairs of the last shapes asked for, read-only: every matcher of a pair asks again, and a
-# pair's rotated copies share their shape's key. Two entries: one pair's shapes (96 MB each at 60k).
+# Held in the process (eval.cache `memo`): the eigenpairs of one pair's two shapes (96 MB each at
+# 60k), since every matcher of a pair asks again and a pair's rotated copies share their shape's key;
+# the geodesic rows of one target (70-100 MB at 5k), since consecutive pairs of a run share it.
 SPECTRAL_MEMO_SIZE = 2
-_SPECTRAL_MEMO: OrderedDict = OrderedDict()
+GEODESIC_MEMO_SIZE = 1
 
 
 @dataclass(eq=False)
@@ -58,21 +58,12 @@ class Shape:
         if k > k_store:
             raise ValueError(f"{self.name}: {k} eigenpairs asked, at most {k_store} are available")
         key = self.key + f"-k{k_store}"
-        memo_key = (str(cache_root()), key)
-        if memo_key in _SPECTRAL_MEMO:
-            _SPECTRAL_MEMO.move_to_end(memo_key)
-        else:
-            arrays, meta = cached("spectral", key,
-                                  lambda: laplacian_eigen(self.verts_unit, self.faces, k_store, self.source or self.name),
-                                  expect={"evecs": (self.n, k_store), "mass": (self.n,), "evals": (k_store,)})
-            if meta.pop("computed_now", False):  # spent inside whatever timed window asked first
-                self.timings["spectral_now_s"] = meta["seconds"]
-            for a in arrays.values():
-                a.flags.writeable = False
-            _SPECTRAL_MEMO[memo_key] = arrays, meta
-            while len(_SPECTRAL_MEMO) > SPECTRAL_MEMO_SIZE:
-                _SPECTRAL_MEMO.popitem(last=False)
-        arrays, meta = _SPECTRAL_MEMO[memo_key]
+        arrays, meta = cached("spectral", key,
+                              lambda: laplacian_eigen(self.verts_unit, self.faces, k_store, self.source or self.name),
+                              expect={"evecs": (self.n, k_store), "mass": (self.n,), "evals": (k_store,)},
+                              memo=SPECTRAL_MEMO_SIZE)
+        if meta.get("computed_now"):  # spent inside whatever timed window asked first
+            self.timings["spectral_now_s"] = meta["seconds"]
         self.timings["spectral_s"] = meta["seconds"]
         return arrays["evals"][:k], arrays["evecs"][:, :k], arrays["mass"]
 
@@ -89,7 +80,7 @@ class Shape:
                 raise DataError(f"{self.source or self.name}: {exc}") from None
             return {"rows": rows / np.float32(np.sqrt(self.area))}
 
-        arrays, meta = cached("geodesics", key, compute, expect={"rows": (len(src), self.n)})
+        arrays, meta = cached("geodesics", key, compute, expect={"rows": (len(src), self.n)}, memo=GEODESIC_MEMO_SIZE)
         self.timings["geodesic_s"] = meta["seconds"]
         return src, arrays["rows"]
 

@@ -56,3 +56,29 @@ def test_farthest_points_are_distinct_and_spread():
     assert len(set(idx.tolist())) == 40
     gaps = np.linalg.norm(v[idx][:, None] - v[idx][None], axis=-1) + np.eye(40) * 1e9
     assert gaps.min() > 0.1 * np.ptp(v, axis=0).max()
+
+
+def test_distortion_reuses_solvers_and_samples_without_changing_the_value(monkeypatch):
+    """Consecutive pairs share a target and reuse sources: the heat solvers and the source's sample
+    distances are built once, and the check gives the same value, to the bit, as from scratch."""
+    import potpourri3d as pp3d
+
+    from eval import diagnostics
+
+    v, f, _ = make_shape("blob_00")
+    w, g, _ = make_shape("blob_01")
+    area_v, area_w = face_areas(v, f).sum(), face_areas(w, g).sum()
+    p2p = np.random.default_rng(0).integers(0, len(v), len(w))
+    diagnostics._SOLVERS.clear()
+    diagnostics._SAMPLES.clear()
+    built = []
+    real = pp3d.MeshHeatMethodDistanceSolver
+    monkeypatch.setattr(pp3d, "MeshHeatMethodDistanceSolver", lambda *a: (built.append(1), real(*a))[1])
+    first = geodesic_distortion(p2p, v, f, area_v, w, g, area_w)
+    assert len(built) == 2
+    again = [geodesic_distortion(p2p, v, f, area_v, w, g, area_w) for _ in range(3)]
+    assert len(built) == 2 and again == [first] * 3
+    diagnostics._SOLVERS.clear()
+    diagnostics._SAMPLES.clear()
+    assert geodesic_distortion(p2p, v, f, area_v, w, g, area_w) == first
+    assert first > 0.05  # a random map is far from an isometry

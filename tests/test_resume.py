@@ -51,7 +51,7 @@ def test_sigkill_then_rerun_loses_nothing(tmp_path):
 
 
 def test_corrupt_cache_is_recomputed(tmp_path, monkeypatch):
-    from eval import shapes
+    from eval import cache
     from eval.cache import cache_root
     from eval.shapes import Shape
     from eval.synthetic import make_shape
@@ -64,7 +64,7 @@ def test_corrupt_cache_is_recomputed(tmp_path, monkeypatch):
     files[0].write_bytes(files[0].read_bytes()[:1000])  # truncated, as by a crash or a full disk
     import pytest
 
-    shapes._SPECTRAL_MEMO.clear()  # a new process: nothing held in memory, the file is read again
+    cache.clear_memo()  # a new process: nothing held in memory, the file is read again
     with pytest.warns(UserWarning, match="unusable"):
         ev2, phi2, _ = Shape("blob_00", *make_shape("blob_00")[:2]).spectral(50)
     np.testing.assert_allclose(ev, ev2)
@@ -74,6 +74,7 @@ def test_corrupt_cache_is_recomputed(tmp_path, monkeypatch):
         arrays = dict(z)
     arrays["rows"] = arrays["rows"][:5]  # stale: wrong shape for its key
     np.savez(geo, **arrays)
+    cache.clear_memo()
     with pytest.warns(UserWarning, match="unusable"):
         _, rows2 = Shape("blob_00", *make_shape("blob_00")[:2]).geodesics(np.arange(10))
     np.testing.assert_allclose(rows, rows2)
@@ -99,3 +100,45 @@ def test_two_runs_on_one_folder_lose_and_corrupt_nothing(tmp_path):
     alone = run(tmp_path / "alone", env)
     for key in ("mean_error_x100", "median_error_x100", "auc", "pairs_ok"):
         assert together[key] == alone[key], key
+
+
+def test_memoised_results_are_read_once_and_read_only(tmp_path, monkeypatch):
+    """Consecutive pairs sharing a target read its geodesic rows from disk once; the held arrays cannot
+    be written through, and at most the memo's size are held."""
+    from eval import cache
+    from eval.shapes import GEODESIC_MEMO_SIZE, Shape
+    from eval.synthetic import make_shape
+
+    monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
+    cache.clear_memo()
+    reads = []
+    real_load = np.load
+    monkeypatch.setattr(np, "load", lambda *a, **k: (reads.append(a[0]), real_load(*a, **k))[1])
+    shape = Shape("blob_00", *make_shape("blob_00")[:2])
+    _, rows = shape.geodesics(np.arange(10))  # computed and stored
+    for _ in range(3):  # the next pairs of the same target
+        _, again = Shape("blob_00", *make_shape("blob_00")[:2]).geodesics(np.arange(10))
+        assert again is rows
+    assert reads == []
+    assert not rows.flags.writeable
+    other = Shape("blob_01", *make_shape("blob_01")[:2])
+    other.geodesics(np.arange(10))
+    assert len(cache._MEMO["geodesics"]) == GEODESIC_MEMO_SIZE == 1
+    shape.geodesics(np.arange(10))  # dropped for the other target: read back from its file
+    assert len(reads) == 1
+
+
+def test_code_key_changes_with_the_code(tmp_path):
+    """Stored pair maps are keyed by their code: an edit of a module is a new key, the same text the
+    same key."""
+    import types
+
+    from eval.cache import code_key
+
+    src = tmp_path / "mod.py"
+    src.write_text("def f():\n    return 1\n")
+    mod = types.SimpleNamespace(__file__=str(src))
+    before = code_key(mod)
+    assert code_key(mod) == before
+    src.write_text("def f():\n    return 2\n")
+    assert code_key(mod) != before

@@ -207,17 +207,18 @@ def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
     match's wall time."""
     import time
 
-    from eval import shapes
+    from eval import cache, shapes
 
     slow = shapes.laplacian_eigen
     monkeypatch.setattr(shapes, "laplacian_eigen", lambda *a, **k: (time.sleep(3.0), slow(*a, **k))[1])
     monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
     totals = {}
     for name in ("cold", "warm"):
-        shapes._SPECTRAL_MEMO.clear()
+        cache.clear_memo()
         plan = plan_run("synthetic", "wks", pairs=1, out=tmp_path / name)
         execute(plan, progress=False)
         row = next(iter(store.load_rows(plan.rdir)))
         assert row["timings"]["preprocess_s"] > 6.0  # two shapes, three seconds each, cached or not
         totals[name] = row["timings"]["total_s"]
     assert abs(totals["cold"] - totals["warm"]) < 2.0, totals  # counted twice, the cold pair is 6 s longer
+
