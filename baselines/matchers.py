@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from eval.cache import cached, content_key
+from eval.cache import cached, code_key, content_key
 
 from eval.matchers import register, run_matcher, resolve_config
 
+from . import descriptors, fmaps, symmetry
 from .descriptors import hks, normalise, wks
 from .fmaps import (fit_descriptor_fmap, fm_to_p2p, multiplication_operator, orientation_operators, p2p_to_fm,
                     zoomout, zoomout_samples)
@@ -59,9 +61,30 @@ def shape_operators(shape, cfg: dict, kind: str) -> dict:
 
 def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     """Functional map from descriptor preservation and commutativity, point map by nearest neighbour;
-    with `mirror_check`, a reversed map is replaced by the direct one."""
+    with `mirror_check`, a reversed map is replaced by the direct one.
+
+    The result is stored per pair, settings and code (`pair-maps` in the cache), so that a method
+    started from it (`zoomout` from `wks`) or run again reads it instead of redoing it; it then reports
+    the seconds it took when computed as `reused_s`, which the row counts in its match time.
+    """
+    ops1, ops2 = shape_operators(shape1, cfg, kind), shape_operators(shape2, cfg, kind)  # per shape, not per pair
+    settings = json.dumps({"kind": kind, **{key: cfg[key] for key in DESCRIPTOR_DEFAULTS}}, sort_keys=True)
+    key = f"{shape1.key}-{shape2.key}-" + content_key(extra=settings + code_key(descriptors, fmaps, symmetry,
+                                                                                 sys.modules[__name__]))
+    expect = {"p2p_21": (shape2.n,), "C12": (cfg["k"], cfg["k"])}
+    arrays, meta = cached("pair-maps", key, lambda: _descriptor_fmap(shape1, shape2, cfg, kind, ops1, ops2),
+                          expect={**expect, "p2p_21_refined": (shape2.n,)} if cfg["mirror_check"] else expect)
+    out = {"p2p_21": arrays["p2p_21"].astype(np.int64), "C12": arrays["C12"], "info": {}}
+    if cfg["mirror_check"]:
+        out["info"] = json.loads(str(arrays["info"]))
+        out["arrays"] = {"p2p_21_refined": arrays["p2p_21_refined"].astype(np.int64)}
+    if not meta.get("computed_now"):
+        out["info"]["reused_s"] = meta["seconds"]
+    return out
+
+
+def _descriptor_fmap(shape1, shape2, cfg: dict, kind: str, ops1: dict, ops2: dict) -> dict:
     k = cfg["k"]
-    ops1, ops2 = shape_operators(shape1, cfg, kind), shape_operators(shape2, cfg, kind)
     evals1, evecs1, mass1 = shape1.spectral(max(k, cfg["k_descr"]))
     evals2, evecs2, mass2 = shape2.spectral(max(k, cfg["k_descr"]))
     C12 = fit_descriptor_fmap(ops1["descr"], ops2["descr"], evals1[:k], evecs1[:, :k], mass1, evals2[:k], evecs2[:, :k],
@@ -74,7 +97,7 @@ def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     p2p_21, refined, info = direct_map(p2p_21, shape1, shape2, lambda s: descriptors_of(s, cfg, kind), cfg)
     if info["mirror_corrected"]:
         C12 = p2p_to_fm(p2p_21, evecs1[:, :k], evecs2[:, :k], mass2)
-    return {"p2p_21": p2p_21, "C12": C12, "info": info, "arrays": {"p2p_21_refined": refined}}
+    return {"p2p_21": p2p_21, "C12": C12, "p2p_21_refined": refined, "info": np.array(json.dumps(info))}
 
 
 # Runs stored before `mirror_samples` existed ran the mirror check's short ZoomOut on every vertex.
@@ -105,7 +128,9 @@ def match_zoomout(shape1, shape2, cfg):
     C12_init = p2p_to_fm(start["p2p_21"], evecs1[:, :k0], evecs2[:, :k0], mass2)
     C12, p2p_21 = zoomout(C12_init, evecs1, evecs2, mass2, k_final=cfg["k_final"], step=cfg["step"],
                           samples=zoomout_samples(shape1, shape2, cfg.get("samples", 0)))
-    return {"p2p_21": p2p_21, "C12": C12, "info": {f"start_{k}": v for k, v in start.get("info", {}).items()}}
+    start_info = start.get("info", {})
+    return {"p2p_21": p2p_21, "C12": C12, "info": {**{f"start_{k}": v for k, v in start_info.items()},
+                                                   "reused_s": start_info.get("reused_s", 0.0)}}
 
 
 @register("nn-xyz", {"align": "none"}, "nearest neighbour in space on the centred unit-area shapes (a sanity floor)")

@@ -180,7 +180,8 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     x1, x2 = shape1.verts_unit, shape2.verts_unit
     if mode == "wks":
         R = trimmed_rotation(x2, x1[out["p2p_21"]])
-        return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist()}
+        return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
+                                            "align_map": dict(out.get("info", {}))}
     direct = out.get("arrays", {}).get("p2p_21_refined", out["p2p_21"])
     cands = pose_hypotheses(x1, x2, direct, out["p2p_21"])
     scores = {name: rms_residual(x2, x1[direct], R) for name, R in cands.items()}

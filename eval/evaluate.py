@@ -111,6 +111,11 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         spectral_s = s1.timings.get("spectral_s", 0.0) + s2.timings.get("spectral_s", 0.0)
         spectral_now = s1.timings.get("spectral_now_s", 0.0) + s2.timings.get("spectral_now_s", 0.0)
         match_wall -= spectral_now
+        # Work read back from the cache instead of redone (a stored wks map) counts at its recorded cost.
+        align_reused = float(align_info.get("align_map", {}).get("reused_s", 0.0))
+        if "align_s" in info:
+            info["align_s"] += align_reused
+        match_wall += float(out.get("info", {}).get("reused_s", 0.0)) + align_reused
         extra_pre = float(info.get("preprocess_s", 0.0))
         t2 = time.perf_counter()
         src, rows = s1.geodesics(ds.eval_sources(plan.entry, plan.root, pair.shape1), plan.geodesic)

@@ -222,3 +222,38 @@ def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
         totals[name] = row["timings"]["total_s"]
     assert abs(totals["cold"] - totals["warm"]) < 2.0, totals  # counted twice, the cold pair is 6 s longer
 
+
+def test_zoomout_reads_the_stored_wks_map_and_counts_its_seconds(tmp_path, monkeypatch):
+    """`zoomout` after `wks` on the same pair reads the stored `wks` map instead of fitting it again,
+    gives the map it would compute, and counts the map's recorded seconds in its own match time; other
+    settings are another map."""
+    import time
+
+    from baselines import matchers as bm
+    from eval import cache
+
+    monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
+    cache.clear_memo()
+    fits = []
+    real_fit = bm.fit_descriptor_fmap
+    monkeypatch.setattr(bm, "fit_descriptor_fmap", lambda *a, **k: (fits.append(1), time.sleep(2.0), real_fit(*a, **k))[2])
+
+    def row(method, name, **sets):
+        plan = plan_run("synthetic", method, pairs=1, out=tmp_path / name, sets=sets)
+        execute(plan, progress=False)
+        return next(iter(store.load_rows(plan.rdir))), store.load_arrays(plan.rdir, plan.pairs[0].id)
+
+    wks_row, _ = row("wks", "wks")
+    assert len(fits) == 1 and wks_row["timings"]["match_s"] > 2.0
+    zo_row, zo_arrays = row("zoomout", "zoomout")
+    assert len(fits) == 1  # the start was read back, not fitted again
+    assert 2.0 < zo_row["info"]["reused_s"] <= wks_row["timings"]["match_s"]
+    assert zo_row["timings"]["match_s"] > zo_row["info"]["reused_s"]
+    for f in (tmp_path / "cache" / "pair-maps").glob("*.npz"):
+        f.unlink()
+    fresh_row, fresh_arrays = row("zoomout", "fresh")
+    assert len(fits) == 2 and fresh_row["info"]["reused_s"] == 0.0
+    np.testing.assert_array_equal(zo_arrays["p2p_21"], fresh_arrays["p2p_21"])
+    assert fresh_row["mean_error_x100"] == zo_row["mean_error_x100"]
+    row("wks", "other", w_lap=0.2)
+    assert len(fits) == 3
