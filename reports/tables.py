@@ -244,16 +244,20 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
 
 
 def ablation_table(out: Path) -> pd.DataFrame:
-    """Every stored run of a registered ablation (at its defaults) beside its base method on the same
-    pairs: per dataset, the ablation's mean, the base method's mean over the pairs the ablation has
-    finished, and the paper's number where it quotes one. Empty without such runs."""
+    """Every stored run of a registered ablation beside its base method run with the same options (an
+    ablation under `align=oracle` beside `snk[align=oracle]`) on the same pairs: per dataset, the
+    ablation's mean, the base method's mean over the pairs the ablation has finished, and the paper's
+    number where it quotes one. Empty without such runs."""
     ablations = {name: m["ablation_of"] for name, m in available().items() if m.get("ablation_of")}
     runs = [r for r in store.read_runs(out) if r.spec.get("split", "test") == "test"]
     quoted = pd.read_csv(ABLATIONS_QUOTED)
     quoted = {(m, d): v for m, d, v in zip(quoted["method"], quoted["dataset"], quoted["mean_geodesic_error_x100"])}
+    labels = sorted({(run_label(r.spec), r.spec["method"]) for r in runs if r.spec["method"] in ablations})
     records = []
-    for label, base in sorted(ablations.items()):
-        bases = largest_runs(runs, base)
+    for label, name in labels:
+        base = ablations[name]
+        base_label = base + label[len(name):]  # the same options on the base method
+        bases = largest_runs(runs, base_label)
         for col, run in sorted(largest_runs(runs, label).items()):
             if col not in bases:
                 continue
@@ -263,8 +267,8 @@ def ablation_table(out: Path) -> pd.DataFrame:
             mean = lambda r: summarise_run(r.only(ids), len(ids))["mean_error_x100"]  # as the leaderboard pools it
             dataset = run.spec["dataset"]
             records.append({"dataset": col, "method": label, "pairs": len(ids), "mean_error_x100": mean(run),
-                            f"{base} on the same pairs": mean(bases[col]),
-                            "paper": quoted.get((label, dataset), np.nan),
+                            "base": base_label, "base on the same pairs": mean(bases[col]),
+                            "paper": quoted.get((name, dataset), np.nan),
                             f"paper, {base}": quoted.get((base, dataset), np.nan)})
     return pd.DataFrame.from_records(records)
 
@@ -291,8 +295,9 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
         return board
     abl = ablation_table(out)
     abl_md = ("" if not len(abl) else
-              f"\n{h} Ablations\n\nEach registered ablation of `snk` at its defaults beside `snk` on the pairs both have "
-              "finished (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r, its full configuration).\n\n"
+              f"\n{h} Ablations\n\nEach registered ablation of `snk` beside `snk` run with the same options (`base`) on the "
+              "pairs both have finished (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r, its full "
+              "configuration, ground-truth-aligned data).\n\n"
               f"{to_markdown(abl)}\n")
     return (f"{board}{abl_md}\n{h} Measured runs\n\n"
             f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "

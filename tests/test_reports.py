@@ -218,9 +218,21 @@ def test_ablation_table_sets_each_ablation_beside_its_method_on_the_same_pairs(t
         execute(plan_run("synthetic", "nn-xyz-reversed", pair=pid.replace("__", ","), out=tmp_path), progress=False)
     table = ablation_table(tmp_path)
     assert list(table["method"]) == ["nn-xyz-reversed"] and table["pairs"].iloc[0] == 2
-    same_pairs = table["nn-xyz on the same pairs"].iloc[0]
+    same_pairs = table["base on the same pairs"].iloc[0]
     assert abs(same_pairs - np.mean([rows[p]["mean_error_x100"] for p in two])) < 1e-9  # equal point counts
     assert table["mean_error_x100"].iloc[0] > same_pairs + 1.0  # the reversed map is far worse
+    # with an option, the ablation sits beside the base method run with the same option, not the default
+    oracle = {"align": "oracle"}
+    execute(plan_run("synthetic", "nn-xyz-reversed", pair=two[0].replace("__", ","), out=tmp_path, sets=oracle),
+            progress=False)
+    assert len(ablation_table(tmp_path)) == 1  # no base run under that option yet
+    base_oracle = plan_run("synthetic", "nn-xyz", pair=two[0].replace("__", ","), out=tmp_path, sets=oracle)
+    execute(base_oracle, progress=False)
+    table = ablation_table(tmp_path).set_index("method")
+    row = table.loc["nn-xyz-reversed[align=oracle]"]
+    assert row["base"] == "nn-xyz[align=oracle]" and row["pairs"] == 1
+    oracle_mean = next(iter(store.load_rows(base_oracle.rdir)))["mean_error_x100"]
+    assert abs(row["base on the same pairs"] - oracle_mean) < 1e-9 and oracle_mean != rows[two[0]]["mean_error_x100"]
     assert "## Ablations" in render(tmp_path, "md") and "## Ablations" not in render(tmp_path, "md", with_details=False)
     quoted = pd.read_csv(ABLATIONS_QUOTED)
     registered = {n for n, m in matchers.available().items() if m.get("ablation_of") == "snk"}
