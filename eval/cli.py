@@ -333,19 +333,24 @@ def show(dataset, method, pair, output, data_root, results):
 @renamed("--dest", "--output", type=click.Path(file_okay=False))
 @click.option("--target-verts", type=int, default=5000, show_default=True)
 @click.option("--jobs", "-j", type=int, default=1, show_default=True)
+@click.option("--force", is_flag=True, help="Rebuild even when the copy there was built from the same release, size and code.")
 @DATA_ROOT
-def prepare(dataset, output, target_verts, jobs, data_root):
-    """Rebuild a remeshed copy of SHREC'19 (about 5k vertices a shape) with its ground truth carried over."""
-    from .shrec import prepare_shrec19
+def prepare(dataset, output, target_verts, jobs, force, data_root):
+    """Rebuild a remeshed copy of SHREC'19 (about 5k vertices a shape) with its ground truth carried over;
+    a copy already built from the same release, size and code is kept."""
+    from .shrec import FOLDER, prepare_shrec19
 
     root = ds.data_root(data_root)
     if root is None:
         raise click.ClickException("no data root: pass --data-root or set SNK_BENCH_DATA")
+    dest = Path(output) if output else ds.prepared_root() / FOLDER
+    stamp = lambda: (dest / "manifest.json").stat().st_mtime_ns if (dest / "manifest.json").is_file() else None  # noqa: E731
+    before = stamp()
     try:
-        path = prepare_shrec19(root, Path(output) if output else None, target_verts, jobs)
+        path = prepare_shrec19(root, dest, target_verts, jobs, force=force)
     except DataError as exc:
         raise click.ClickException(str(exc))
-    click.echo(f"wrote {path}")
+    click.echo(f"up to date: {path}" if before is not None and stamp() == before else f"wrote {path}")
 
 
 

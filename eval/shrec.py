@@ -7,12 +7,17 @@ labels results on it as "rebuilt".
 
 from __future__ import annotations
 
+import hashlib
 import json
+import sys
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import shapes
+from .cache import code_key
 from .datasets import prepared_root
 from .io import DataError, atomic_write_text, check_mesh, read_index_file, read_shrec_mat, write_off
 from .shapes import decimate
@@ -34,8 +39,34 @@ def rebuild_shape(src: Path, name: str, dest: Path, target_verts: int) -> dict:
             "old_of_new": old_of_new.astype(np.int64), "new_of_old": new_of_old.astype(np.int64)}
 
 
+def build_key(src: Path, target_verts: int) -> str:
+    """What a rebuilt copy depends on: the release's files (names and content), the target size, the
+    code that rebuilds it and the decimation package's version."""
+    h = hashlib.sha1()
+    for f in sorted([*(src / "mat").glob("*.mat"), *(src / "gt").glob("*.txt"), src / PAIR_LIST]):
+        h.update(f.relative_to(src).as_posix().encode() + b"\0" + f.read_bytes())
+    try:
+        simplifier = metadata.version("fast-simplification")
+    except metadata.PackageNotFoundError:
+        simplifier = "none"
+    h.update(f"{target_verts}-{code_key(sys.modules[__name__], shapes)}-{simplifier}".encode())
+    return h.hexdigest()[:20]
+
+
+def is_up_to_date(dest: Path, key: str) -> bool:
+    """Whether `dest` holds a complete copy built under `key` (its manifest is written last)."""
+    try:
+        manifest = json.loads((dest / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (manifest.get("key") == key and (dest / "pairs.txt").is_file()
+            and all((dest / "off" / f"{name}.off").is_file() for name in manifest.get("shapes", {})))
+
+
 def prepare_shrec19(root: Path, dest: Path | None = None, target_verts: int = 5000, jobs: int = 1,
-                    progress: bool = True) -> Path:
+                    progress: bool = True, force: bool = False) -> Path:
+    """Write the rebuilt copy to `dest` and return it; a copy already built from the same release,
+    size and code is kept as it is unless `force` (a run reading it is not disturbed)."""
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
@@ -43,6 +74,9 @@ def prepare_shrec19(root: Path, dest: Path | None = None, target_verts: int = 50
     if not (src / "mat").is_dir():
         raise DataError(f"{src}/mat: the original SHREC'19 release is not there")
     dest = dest or prepared_root() / FOLDER
+    key = build_key(src, target_verts)
+    if not force and is_up_to_date(dest, key):
+        return dest
     names = sorted((p.stem for p in (src / "mat").glob("*.mat")), key=lambda s: (len(s), s))
     shapes = {}
     tasks = (delayed(rebuild_shape)(src, n, dest, target_verts) for n in names)
@@ -62,7 +96,7 @@ def prepare_shrec19(root: Path, dest: Path | None = None, target_verts: int = 50
         atomic_write_text(dest / "gt" / f"{a}_{b}.txt", "\n".join(str(i + 1) for i in new_gt) + "\n")
         written += 1
     atomic_write_text(dest / "pairs.txt", "\n".join(f"{a},{b}" for a, b in listed) + "\n")
-    manifest = {"source": str(src), "target_verts": target_verts, "method": "quadric decimation (fast-simplification), "
+    manifest = {"source": str(src), "key": key, "target_verts": target_verts, "method": "quadric decimation (fast-simplification), "
                 "largest component kept; truth carried by nearest vertices", "pairs_with_truth": written,
                 "shapes": {n: {k: v for k, v in s.items() if k in ("n_original", "n_rebuilt", "faces_rebuilt")}
                            for n, s in sorted(shapes.items(), key=lambda kv: (len(kv[0]), kv[0]))}}

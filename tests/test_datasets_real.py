@@ -90,3 +90,27 @@ def test_rebuilt_shrec_carries_truth(data_root, tmp_path, monkeypatch):
     scale = np.sqrt(b_new.area)
     assert np.median(dist) / scale < 0.02 and np.percentile(dist, 95) / scale < 0.06
     ds._load_shape.cache_clear()
+
+
+def test_rebuilt_shrec_is_kept_when_up_to_date(data_root, tmp_path, monkeypatch):
+    """A second `prepare` of the same release and size keeps the copy (no shape is decimated again, no
+    file rewritten); a copy missing a shape, `force`, or another size rebuilds."""
+    import json
+
+    from eval import shrec
+
+    dest = tmp_path / "SHREC19_r_rebuilt"
+    shrec.prepare_shrec19(data_root, dest, 5000, jobs=2, progress=False)
+    stamp = (dest / "manifest.json").stat().st_mtime_ns
+    built = []
+    real = shrec.rebuild_shape
+    monkeypatch.setattr(shrec, "rebuild_shape", lambda *a: (built.append(a[1]), real(*a))[1])
+    assert shrec.prepare_shrec19(data_root, dest, 5000, progress=False) == dest
+    assert built == [] and (dest / "manifest.json").stat().st_mtime_ns == stamp
+    (dest / "off" / "2.off").unlink()  # a copy missing a shape is not up to date
+    shrec.prepare_shrec19(data_root, dest, 5000, progress=False)
+    assert len(built) == 37 and (dest / "off" / "2.off").is_file()
+    shrec.prepare_shrec19(data_root, dest, 5000, progress=False, force=True)
+    assert len(built) == 74
+    shrec.prepare_shrec19(data_root, dest, 3000, progress=False)
+    assert len(built) == 111 and json.loads((dest / "manifest.json").read_text())["target_verts"] == 3000
