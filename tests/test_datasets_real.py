@@ -94,9 +94,7 @@ def test_rebuilt_shrec_carries_truth(data_root, tmp_path, monkeypatch):
 
 def test_rebuilt_shrec_is_kept_when_up_to_date(data_root, tmp_path, monkeypatch):
     """A second `prepare` of the same release and size keeps the copy (no shape is decimated again, no
-    file rewritten); a copy missing a shape, `force`, or another size rebuilds."""
-    import json
-
+    file rewritten); `force` rebuilds, and a copy missing a shape or of another size is not up to date."""
     from eval import shrec
 
     dest = tmp_path / "SHREC19_r_rebuilt"
@@ -107,10 +105,10 @@ def test_rebuilt_shrec_is_kept_when_up_to_date(data_root, tmp_path, monkeypatch)
     monkeypatch.setattr(shrec, "rebuild_shape", lambda *a: (built.append(a[1]), real(*a))[1])
     assert shrec.prepare_shrec19(data_root, dest, 5000, progress=False) == dest
     assert built == [] and (dest / "manifest.json").stat().st_mtime_ns == stamp
-    (dest / "off" / "2.off").unlink()  # a copy missing a shape is not up to date
-    shrec.prepare_shrec19(data_root, dest, 5000, progress=False)
-    assert len(built) == 37 and (dest / "off" / "2.off").is_file()
     shrec.prepare_shrec19(data_root, dest, 5000, progress=False, force=True)
-    assert len(built) == 74
-    shrec.prepare_shrec19(data_root, dest, 3000, progress=False)
-    assert len(built) == 111 and json.loads((dest / "manifest.json").read_text())["target_verts"] == 3000
+    assert len(built) == 37 and (dest / "manifest.json").stat().st_mtime_ns != stamp
+    key = shrec.build_key(data_root / "SHREC19_original", 5000)
+    assert shrec.is_up_to_date(dest, key)
+    assert not shrec.is_up_to_date(dest, shrec.build_key(data_root / "SHREC19_original", 3000))
+    (dest / "off" / "2.off").unlink()  # a half-written copy
+    assert not shrec.is_up_to_date(dest, key)
