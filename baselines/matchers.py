@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 
@@ -59,6 +60,12 @@ def shape_operators(shape, cfg: dict, kind: str) -> dict:
     return arrays
 
 
+@functools.cache
+def pair_map_code() -> str:
+    """The key of the code a stored pair map depends on, read once a process (it cannot change under it)."""
+    return code_key(descriptors, fmaps, symmetry, sys.modules[__name__])
+
+
 def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     """Functional map from descriptor preservation and commutativity, point map by nearest neighbour;
     with `mirror_check`, a reversed map is replaced by the direct one.
@@ -69,8 +76,7 @@ def descriptor_fmap(shape1, shape2, cfg: dict, kind: str) -> dict:
     """
     ops1, ops2 = shape_operators(shape1, cfg, kind), shape_operators(shape2, cfg, kind)  # per shape, not per pair
     settings = json.dumps({"kind": kind, **{key: cfg[key] for key in DESCRIPTOR_DEFAULTS}}, sort_keys=True)
-    key = f"{shape1.key}-{shape2.key}-" + content_key(extra=settings + code_key(descriptors, fmaps, symmetry,
-                                                                                 sys.modules[__name__]))
+    key = f"{shape1.key}-{shape2.key}-" + content_key(extra=settings + pair_map_code())
     expect = {"p2p_21": (shape2.n,), "C12": (cfg["k"], cfg["k"])}
     arrays, meta = cached("pair-maps", key, lambda: _descriptor_fmap(shape1, shape2, cfg, kind, ops1, ops2),
                           expect={**expect, "p2p_21_refined": (shape2.n,)} if cfg["mirror_check"] else expect)
@@ -129,8 +135,8 @@ def match_zoomout(shape1, shape2, cfg):
     C12, p2p_21 = zoomout(C12_init, evecs1, evecs2, mass2, k_final=cfg["k_final"], step=cfg["step"],
                           samples=zoomout_samples(shape1, shape2, cfg.get("samples", 0)))
     start_info = start.get("info", {})
-    return {"p2p_21": p2p_21, "C12": C12, "info": {**{f"start_{k}": v for k, v in start_info.items()},
-                                                   "reused_s": start_info.get("reused_s", 0.0)}}
+    info = {f"start_{k}": v for k, v in start_info.items() if k != "reused_s"}
+    return {"p2p_21": p2p_21, "C12": C12, "info": {**info, "reused_s": start_info.get("reused_s", 0.0)}}
 
 
 @register("nn-xyz", {"align": "none"}, "nearest neighbour in space on the centred unit-area shapes (a sanity floor)")

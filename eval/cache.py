@@ -63,18 +63,29 @@ def cached(kind: str, key: str, compute: Callable[[], dict], expect: dict | None
     """
     if not memo:
         return _cached(kind, key, compute, expect)
-    held = _MEMO.setdefault(kind, OrderedDict())
-    mkey = (str(cache_root()), key)
-    if mkey in held:
-        held.move_to_end(mkey)
-        return held[mkey]
-    while len(held) >= memo:
-        held.popitem(last=False)
-    arrays, meta = _cached(kind, key, compute, expect)
-    for a in arrays.values():
-        a.flags.writeable = False
-    held[mkey] = arrays, {k: v for k, v in meta.items() if k != "computed_now"}
-    return arrays, meta
+    loaded = []
+
+    def load():
+        arrays, meta = _cached(kind, key, compute, expect)
+        for a in arrays.values():
+            a.flags.writeable = False
+        loaded.append(meta)  # this call's meta, with `computed_now` if it computed
+        return arrays, {k: v for k, v in meta.items() if k != "computed_now"}
+
+    arrays, meta = held(_MEMO.setdefault(kind, OrderedDict()), (str(cache_root()), key), memo, load)
+    return arrays, (loaded[0] if loaded else meta)
+
+
+def held(table: OrderedDict, key, size: int, make: Callable[[], object]):
+    """table[key], made by `make` on first use; once `size` entries are held, the least recently used
+    is dropped before a new one is made, so at most `size` are held at any time."""
+    if key in table:
+        table.move_to_end(key)
+        return table[key]
+    while len(table) >= size:
+        table.popitem(last=False)
+    table[key] = value = make()
+    return value
 
 
 def _cached(kind: str, key: str, compute: Callable[[], dict], expect: dict | None) -> tuple[dict, dict]:

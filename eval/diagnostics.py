@@ -19,7 +19,7 @@ import numpy as np
 
 from snk.geometry import face_normals_areas, vertex_normals
 
-from .cache import content_key
+from .cache import content_key, held
 
 DISTORTION_SAMPLES = 40
 # Heat-method solvers of the last meshes, by content: building one (its factorisations) was half of a
@@ -28,7 +28,7 @@ DISTORTION_SAMPLES = 40
 SOLVER_MEMO_SIZE = 4
 _SOLVERS: OrderedDict = OrderedDict()
 SAMPLE_MEMO_SIZE = 2000
-_SAMPLES: dict = {}
+_SAMPLES: OrderedDict = OrderedDict()
 
 
 def outward_faces(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -69,34 +69,29 @@ def farthest_points(verts: np.ndarray, m: int) -> np.ndarray:
     return np.asarray(idx, dtype=np.int64)
 
 
-def _heat_solver(verts: np.ndarray, faces: np.ndarray):
+def _mesh_key(verts: np.ndarray, faces: np.ndarray) -> str:
+    return content_key(np.asarray(verts, dtype=np.float64), np.asarray(faces, dtype=np.int64))
+
+
+def _heat_distances(verts: np.ndarray, faces: np.ndarray, sources: np.ndarray, key: str | None = None) -> np.ndarray:
+    """Heat-method distances from each source, by the held solver of this mesh (`key`: its `_mesh_key`)."""
     import potpourri3d as pp3d
 
-    key = content_key(np.asarray(verts, dtype=np.float64), np.asarray(faces, dtype=np.int64))
-    if key in _SOLVERS:
-        _SOLVERS.move_to_end(key)
-    else:
-        while len(_SOLVERS) >= SOLVER_MEMO_SIZE:
-            _SOLVERS.popitem(last=False)
-        _SOLVERS[key] = pp3d.MeshHeatMethodDistanceSolver(verts, faces)
-    return _SOLVERS[key]
-
-
-def _heat_distances(verts: np.ndarray, faces: np.ndarray, sources: np.ndarray) -> np.ndarray:
-    solver = _heat_solver(verts, faces)
+    solver = held(_SOLVERS, key or _mesh_key(verts, faces), SOLVER_MEMO_SIZE,
+                  lambda: pp3d.MeshHeatMethodDistanceSolver(verts, faces))
     return np.stack([solver.compute_distance(int(s)) for s in sources])
 
 
 def source_sample(verts: np.ndarray, faces: np.ndarray, samples: int) -> tuple[np.ndarray, np.ndarray]:
     """The farthest-point sample of a source mesh and its (samples x samples) geodesic distances; a
     few KB a mesh, kept for the process, since a shape is the source of many pairs."""
-    key = (content_key(np.asarray(verts, dtype=np.float64), np.asarray(faces, dtype=np.int64)), samples)
-    if key not in _SAMPLES:
-        if len(_SAMPLES) >= SAMPLE_MEMO_SIZE:
-            _SAMPLES.pop(next(iter(_SAMPLES)))
+    key = _mesh_key(verts, faces)
+
+    def make():
         pts = farthest_points(verts, samples)
-        _SAMPLES[key] = pts, _heat_distances(verts, faces, pts)[:, pts]
-    return _SAMPLES[key]
+        return pts, _heat_distances(verts, faces, pts, key)[:, pts]
+
+    return held(_SAMPLES, (key, samples), SAMPLE_MEMO_SIZE, make)
 
 
 def geodesic_distortion(p2p_21: np.ndarray, verts1: np.ndarray, faces1: np.ndarray, area1: float,
