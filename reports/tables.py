@@ -97,14 +97,16 @@ def pairs_finished_by(runs: list[store.StoredRun], label: str) -> dict[str, set]
     return {col: {r["pair_id"] for r in run.ok} for col, run in largest_runs(runs, label).items()}
 
 
-def summarised_runs(out: Path, pairs_of: str | None = None) -> list[tuple[store.StoredRun, dict]]:
+def summarised_runs(out: Path, pairs_of: str | None = None,
+                    stored: list[store.StoredRun] | None = None) -> list[tuple[store.StoredRun, dict]]:
     """Every stored run with rows, and its summary (eval.metrics.summarise_run): what every report shows.
 
     `pairs_of` (a run label, as the leaderboard names it) restricts every run of a dataset to the pairs
     that run has finished, to compare methods on the same pairs while one of them is still running;
-    those pairs are then the total, and datasets without such a run are left out.
+    those pairs are then the total, and datasets without such a run are left out. `stored`: the runs
+    of `out` when the caller has read them already.
     """
-    runs = store.read_runs(out)
+    runs = store.read_runs(out) if stored is None else stored
     ref = pairs_finished_by(runs, pairs_of) if pairs_of else {}
     summarised = []
     for run in runs:
@@ -130,10 +132,10 @@ SUMMARY_COLUMNS = {"pairs_ok": "pairs", "pairs_total": "pairs_total", "pairs_fai
                    "peak_rss_mb": "peak_rss_mb", "orientation": "orientation", "distortion": "distortion"}
 
 
-def collect_runs(out: Path, pairs_of: str | None = None) -> pd.DataFrame:
+def collect_runs(out: Path, pairs_of: str | None = None, stored: list[store.StoredRun] | None = None) -> pd.DataFrame:
     """One row per stored run: its summary over every pair stored for it (see `summarised_runs`)."""
     records = []
-    for run, summary in summarised_runs(out, pairs_of):
+    for run, summary in summarised_runs(out, pairs_of, stored):
         record = {"dataset": run_dataset_label(run.spec), "method": run_label(run.spec),
                   "kind": measured_kind(run.spec), "run": run.rdir.name, "path": str(run.rdir)}
         for key, column in SUMMARY_COLUMNS.items():
@@ -173,13 +175,13 @@ def coverage_cell(mean: float, pairs: int, total: int | None) -> str:
     return _fmt(float(mean)) + (f" ({pairs}/{int(total)} pairs)" if partial else "")
 
 
-def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False,
-                pairs_of: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False, pairs_of: str | None = None,
+                stored: list[store.StoredRun] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(wide table: methods x datasets of mean error x100, long table of every measured run).
 
     With `coverage`, the cells are text and a run over part of its split is marked '(n/N pairs)'.
     """
-    runs = collect_runs(out, pairs_of)
+    runs = collect_runs(out, pairs_of, stored)
     cols = ["dataset", "method", "kind", "mean_error_x100"]
     frames = [runs[cols].copy()] if len(runs) else []
     if coverage and frames:
@@ -243,13 +245,13 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines)
 
 
-def ablation_table(out: Path) -> pd.DataFrame:
+def ablation_table(out: Path, stored: list[store.StoredRun] | None = None) -> pd.DataFrame:
     """Every stored run of a registered ablation beside its base method run with the same options (an
     ablation under `align=oracle` beside `snk[align=oracle]`) on the same pairs: per dataset, the
     ablation's mean, the base method's mean over the pairs the ablation has finished, and the paper's
     number where it quotes one. Empty without such runs."""
     ablations = {name: m["ablation_of"] for name, m in available().items() if m.get("ablation_of")}
-    runs = [r for r in store.read_runs(out) if r.spec.get("split", "test") == "test"]
+    runs = [r for r in (store.read_runs(out) if stored is None else stored) if r.spec.get("split", "test") == "test"]
     quoted = pd.read_csv(ABLATIONS_QUOTED)
     quoted = {(m, d): v for m, d, v in zip(quoted["method"], quoted["dataset"], quoted["mean_geodesic_error_x100"])}
     labels = sorted({(run_label(r.spec), r.spec["method"]) for r in runs if r.spec["method"] in ablations})
@@ -275,7 +277,8 @@ def ablation_table(out: Path) -> pd.DataFrame:
 
 def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str | None = None,
            heading_level: int = 2, with_details: bool = True) -> str:
-    wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"), pairs_of=pairs_of)
+    stored = store.read_runs(out)  # once, for the leaderboard and the ablation table
+    wide, runs = leaderboard(out, with_quoted, coverage=fmt in ("md", "tex"), pairs_of=pairs_of, stored=stored)
     if pairs_of and not len(runs):
         raise ValueError(f"no stored run is labelled {pairs_of!r} (the leaderboard's method column names runs)")
     det = details(runs)
@@ -293,7 +296,7 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
     board = f"{h} Leaderboard\n\n{cap}.\n\n{to_markdown(wide)}\n"
     if not with_details:
         return board
-    abl = ablation_table(out)
+    abl = ablation_table(out, stored)
     abl_md = ("" if not len(abl) else
               f"\n{h} Ablations\n\nEach registered ablation of `snk` beside `snk` run with the same options (`base`) on the "
               "pairs both have finished (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r, its full "
