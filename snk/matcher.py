@@ -24,7 +24,8 @@ from .optimize import fit_pair, warm_optimiser_import
 
 # Every choice of method.md as an option; the defaults are the paper's (method.md picks where it is silent).
 SNK_DEFAULTS = {
-    "iterations": 1000, "patience": 100, "lr": 1e-3, "seed": 0, "restarts": 1,
+    "iterations": 1000, "patience": 100, "lr": 1e-3, "seed": 0, "restarts": 1, "restart_pick": "objective",
+    "restart_above": 0.0,
     "width": 128, "blocks": 4, "feat_dim": 128, "latent_dim": 512, "decoder_width": 128, "decoder_feat": 512, "decoder_mlp": 512,
     "k": 30, "k_eig": 128, "lambda": 1e-3, "mask": "laplacian", "resolvent_gamma": 0.5,
     "tau": 0.07, "similarity": "cosine", "reduction": "sum",
@@ -132,51 +133,103 @@ def final_zoomout(shape1, shape2, p2p_21: np.ndarray, cfg: dict) -> np.ndarray:
                    samples=zoomout_samples(shape1, shape2, cfg.get("zoomout_samples", 0)))[1]
 
 
+RESTART_PICKS = ("objective", "distortion")
+
+
+def prepared_copies(shape1, shape2, cfg: dict) -> dict:
+    """The (decimated) copies the fit runs on and their arrays: {"c1", "c2", "a1", "a2", "geometry_s"}."""
+    t0 = time.perf_counter()
+    c1, c2 = coarse_copy(shape1, cfg.get("coarse_verts", 0)), coarse_copy(shape2, cfg.get("coarse_verts", 0))
+    return {"c1": c1, "c2": c2, "a1": pair_arrays(c1, cfg), "a2": pair_arrays(c2, cfg),
+            "geometry_s": time.perf_counter() - t0}
+
+
+def fit_seed(copies: dict, cfg: dict, r: int, snapshots: tuple[int, ...] = (), ctx=None) -> dict:
+    """The SNK fit of restart r (seed cfg["seed"] + r), resumable from its own checkpoint."""
+    name = "snk-checkpoint.pt" if r == 0 else f"snk-checkpoint-{r}.pt"
+    return fit_pair(copies["a1"], copies["a2"], {**cfg, "seed": int(cfg["seed"]) + r},
+                    checkpoint=ctx.scratch_file(name) if ctx else None,
+                    progress=None if ctx is None else not ctx.quiet, snapshots=snapshots)
+
+
 def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = (), ctx=None) -> dict:
     """The SNK fit on the (decimated) copies: {"c1", "c2", "fit", "geometry_s"}.
 
     With `restarts` = N > 1 the fit runs N times, with seeds seed, seed + 1, ..., and the one with the
     lowest loss of its own (no ground truth) is kept; the losses of all of them are recorded.
     """
-    t0 = time.perf_counter()
-    c1, c2 = coarse_copy(shape1, cfg.get("coarse_verts", 0)), coarse_copy(shape2, cfg.get("coarse_verts", 0))
-    a1, a2 = pair_arrays(c1, cfg), pair_arrays(c2, cfg)
-    geometry_s = time.perf_counter() - t0
-    fits = []
-    for r in range(max(1, int(cfg.get("restarts", 1)))):
-        name = "snk-checkpoint.pt" if r == 0 else f"snk-checkpoint-{r}.pt"
-        fits.append(fit_pair(a1, a2, {**cfg, "seed": int(cfg["seed"]) + r},
-                             checkpoint=ctx.scratch_file(name) if ctx else None,
-                             progress=None if ctx is None else not ctx.quiet, snapshots=snapshots))
+    copies = prepared_copies(shape1, shape2, cfg)
+    fits = [fit_seed(copies, cfg, r, snapshots, ctx) for r in range(max(1, int(cfg.get("restarts", 1))))]
     best = min(range(len(fits)), key=lambda i: fits[i]["info"]["best_loss"])
     fit = fits[best]
     if len(fits) > 1:
         fit["info"] = {**fit["info"], "restart_losses": [f["info"]["best_loss"] for f in fits], "restart_kept": best,
                        "loop_s": sum(f["info"]["loop_s"] for f in fits),
                        "iterations_all": [f["info"]["iterations"] for f in fits]}
-    return {"c1": c1, "c2": c2, "fit": fit, "geometry_s": geometry_s}
+    return {"c1": copies["c1"], "c2": copies["c2"], "fit": fit, "geometry_s": copies["geometry_s"]}
+
+
+def map_distortion(p2p_21: np.ndarray, shape1, shape2) -> float:
+    """The ground-truth-free geodesic distortion of a map, as every row's diagnostics compute it."""
+    from eval.diagnostics import geodesic_distortion
+
+    return geodesic_distortion(p2p_21, shape1.verts, shape1.faces, shape1.area, shape2.verts, shape2.faces, shape2.area)
+
+
+def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict, np.ndarray, np.ndarray]:
+    """`restart_pick=distortion`: seeds seed, seed + 1, ... (at most `restarts`), a further one only
+    while every map so far has a geodesic distortion above `restart_above`; the map of lowest
+    distortion is kept. Returns (copies, the kept fit with every try recorded, p2p_21, X3)."""
+    copies = prepared_copies(shape1, shape2, cfg)
+    tries = []
+    for r in range(max(1, int(cfg.get("restarts", 1)))):
+        fit = fit_seed(copies, cfg, r, ctx=ctx)
+        t1 = time.perf_counter()
+        p2p_21, X3 = output_map(shape1, shape2, copies["c1"], copies["c2"], fit["X3"], fit["C12"], cfg)
+        tries.append({"fit": fit, "p2p_21": p2p_21, "X3": X3, "distortion": map_distortion(p2p_21, shape1, shape2),
+                      "output_s": time.perf_counter() - t1})
+        if tries[-1]["distortion"] <= float(cfg.get("restart_above", 0.0)):
+            break
+    kept = min(range(len(tries)), key=lambda i: tries[i]["distortion"])
+    fit = tries[kept]["fit"]
+    fit["info"] = {**fit["info"], "restart_distortions": [t["distortion"] for t in tries],
+                   "restart_losses": [t["fit"]["info"]["best_loss"] for t in tries], "restart_kept": kept,
+                   "loop_s": sum(t["fit"]["info"]["loop_s"] for t in tries),
+                   "iterations_all": [t["fit"]["info"]["iterations"] for t in tries],
+                   "output_all_s": sum(t["output_s"] for t in tries)}
+    return copies, fit, tries[kept]["p2p_21"], tries[kept]["X3"]
 
 
 def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
-    res = fit_copies(shape1, shape2, cfg, ctx=ctx)
-    c1, c2, fit = res["c1"], res["c2"], res["fit"]
-    t1 = time.perf_counter()
-    p2p_21, X3 = output_map(shape1, shape2, c1, c2, fit["X3"], fit["C12"], cfg)
+    pick = cfg.get("restart_pick", "objective")
+    if pick not in RESTART_PICKS:
+        raise ValueError(f"unknown restart_pick {pick!r}; choose from {', '.join(RESTART_PICKS)}")
+    if pick == "distortion":
+        copies, fit, p2p_21, X3 = distortion_restarts(shape1, shape2, cfg, ctx)
+        c1, c2, geometry_s = copies["c1"], copies["c2"], copies["geometry_s"]
+        output_s = fit["info"].pop("output_all_s")
+    else:
+        res = fit_copies(shape1, shape2, cfg, ctx=ctx)
+        c1, c2, fit, geometry_s = res["c1"], res["c2"], res["fit"], res["geometry_s"]
+        t1 = time.perf_counter()
+        p2p_21, X3 = output_map(shape1, shape2, c1, c2, fit["X3"], fit["C12"], cfg)
+        output_s = time.perf_counter() - t1
     info = dict(fit["info"])
-    info.update({"preprocess_s": res["geometry_s"] + info["setup_s"], "output_s": time.perf_counter() - t1,
+    info.update({"preprocess_s": geometry_s + info["setup_s"], "output_s": output_s,
                  "fit_vertices": [c1.n, c2.n], "objective": info["best_loss"]})  # what a pose contest compares
     if c1 is not shape1:  # stored in shape 1's unit-area frame, where `show` draws it
         X3 = X3 * np.sqrt(c1.area) + c1.verts.mean(axis=0)
     return {"p2p_21": p2p_21, "C12": fit["C12"], "arrays": {"X3": X3.astype(np.float32)}, "info": info}
 
 
-# Runs stored before `zoomout_samples` existed ran their final ZoomOut on every vertex, and before
-# `decoder_mlp` the public decoder's 512-wide MLP.
-BEFORE_OPTION = {"zoomout_samples": 0, "decoder_mlp": 512}
+# Runs stored before `zoomout_samples` existed ran their final ZoomOut on every vertex, before
+# `decoder_mlp` the public decoder's 512-wide MLP, and before `restart_pick` chose restarts by loss.
+RESTARTS_BEFORE = {"restart_pick": "objective", "restart_above": 0.0}
+BEFORE_OPTION = {"zoomout_samples": 0, "decoder_mlp": 512, **RESTARTS_BEFORE}
 register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: narrower networks fitted on ~300-vertex copies, "
          "final ZoomOut on 2000 points a shape", before_option=BEFORE_OPTION, warmup=warm_optimiser_import)(match_snk)
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100",
-         before_option={"decoder_mlp": 512}, warmup=warm_optimiser_import)(match_snk)
+         before_option={"decoder_mlp": 512, **RESTARTS_BEFORE}, warmup=warm_optimiser_import)(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution
     register(_name, {**FAST_DEFAULTS, **_over}, _desc, before_option=BEFORE_OPTION, warmup=warm_optimiser_import,
              ablation_of="snk")(match_snk)

@@ -176,6 +176,33 @@ def test_restarts_keep_the_fit_with_the_lowest_loss_of_its_own():
     assert np.array_equal(single["fit"]["X3"], res["fit"]["X3"])  # the kept fit is that seed's own fit
 
 
+def test_distortion_restarts_keep_the_map_of_lowest_distortion_and_stop_below_the_bar():
+    """`restart_pick=distortion`: every seed's map is scored by the rows' own geodesic distortion, the
+    lowest is kept and is that seed's own map; a bar the first map passes stops after one fit. (Without
+    the final ZoomOut, which on this small pair sends every seed's fit to one map.)"""
+    from eval.matchers import resolve_config
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+    from snk.matcher import map_distortion, match_snk
+
+    s1, s2 = (Shape(n, *make_shape(n)[:2]) for n in ("blob_00", "blob_02"))
+    cfg = resolve_config("snk", {"iterations": 6, "coarse_verts": 300, "restarts": 3, "restart_pick": "distortion",
+                                 "zoomout_final": 30})
+    out = match_snk(s1, s2, cfg)
+    dist = out["info"]["restart_distortions"]
+    assert len(dist) == 3 and len(out["info"]["restart_losses"]) == 3 and len(set(dist)) > 1
+    kept = out["info"]["restart_kept"]
+    assert kept == int(np.argmin(dist))
+    assert map_distortion(out["p2p_21"], s1, s2) == dist[kept]
+    single = match_snk(s1, s2, {**cfg, "restarts": 1, "seed": cfg["seed"] + kept})
+    assert np.array_equal(single["p2p_21"], out["p2p_21"])
+    assert single["info"]["restart_distortions"] == [dist[kept]]
+    stopped = match_snk(s1, s2, {**cfg, "restart_above": max(dist[0], 1e-9) * 1.01})
+    assert stopped["info"]["restart_distortions"] == [dist[0]]  # the first map is under the bar: one fit
+    with pytest.raises(ValueError, match="restart_pick"):
+        match_snk(s1, s2, {**cfg, "restart_pick": "truth"})
+
+
 def test_shape_tensors_copy_read_only_eigenpairs(blob):
     """The shapes' memoised eigenpairs are read-only: the fit's tensors must own their memory, with no
     warning about aliasing an unwritable array."""
