@@ -204,6 +204,8 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
     pick = cfg.get("restart_pick", "objective")
     if pick not in RESTART_PICKS:
         raise ValueError(f"unknown restart_pick {pick!r}; choose from {', '.join(RESTART_PICKS)}")
+    if pick == "objective" and float(cfg.get("restart_above", 0.0)):
+        raise ValueError("restart_above is a bar on the maps' distortion: it needs restart_pick=distortion")
     if pick == "distortion":
         copies, fit, p2p_21, X3 = distortion_restarts(shape1, shape2, cfg, ctx)
         c1, c2, geometry_s = copies["c1"], copies["c2"], copies["geometry_s"]

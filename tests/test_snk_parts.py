@@ -201,6 +201,8 @@ def test_distortion_restarts_keep_the_map_of_lowest_distortion_and_stop_below_th
     assert stopped["info"]["restart_distortions"] == [dist[0]]  # the first map is under the bar: one fit
     with pytest.raises(ValueError, match="restart_pick"):
         match_snk(s1, s2, {**cfg, "restart_pick": "truth"})
+    with pytest.raises(ValueError, match="needs restart_pick=distortion"):
+        match_snk(s1, s2, {**cfg, "restart_pick": "objective", "restart_above": 0.05})
 
 
 def test_shape_tensors_copy_read_only_eigenpairs(blob):
