@@ -27,7 +27,8 @@ def is_shipped(folder: Path) -> bool:
 
 
 def pair_record(run_path: str, row: dict) -> dict:
-    """One row as shipped: the figures, the seconds split, memory, diagnostics, seed, commit, pose choice."""
+    """One row as shipped: the figures, the seconds split, memory, diagnostics, seed, commit, processor,
+    pose choice."""
     rec = {"run": run_path, "pair_id": row["pair_id"], "status": row.get("status"),
            "error": (row.get("error") or "")[:200]}
     rec.update({k: row.get(k) for k in FIGURES})
@@ -35,6 +36,7 @@ def pair_record(run_path: str, row: dict) -> dict:
     rec.update({k: (row.get("diagnostics") or {}).get(k) for k in DIAGNOSTICS})
     rec.update({"peak_rss_mb": row.get("peak_rss_mb"), "seed": row.get("seed"),
                 "commit": (row.get("versions") or {}).get("snk-bench-commit"),
+                "cpu": (row.get("versions") or {}).get("cpu"),
                 "align_choice": (row.get("info") or {}).get("align_choice")})
     return rec
 
@@ -83,7 +85,7 @@ def _row(rec: dict) -> dict:
     row["timings"] = {k: val(k) for k in TIMINGS}
     row["diagnostics"] = {k: val(k) for k in DIAGNOSTICS}
     row.update({"peak_rss_mb": val("peak_rss_mb"), "seed": val("seed"),
-                "versions": {"snk-bench-commit": val("commit")}, "info": {"align_choice": val("align_choice")}})
+                "versions": {"snk-bench-commit": val("commit"), "cpu": val("cpu")}, "info": {"align_choice": val("align_choice")}})
     return row
 
 

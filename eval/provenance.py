@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import platform
 import subprocess
+import sys
 from importlib import metadata
 from pathlib import Path
 
@@ -36,9 +37,26 @@ def _this_revision() -> str | None:
     return code_revision()  # once per process: every row of a worker comes from the same code
 
 
+@functools.cache
+def processor() -> str:
+    """The processor's model name (Linux: /proc/cpuinfo; elsewhere what platform reports). SNK's fit is
+    sensitive enough that the last bits of float arithmetic can move a pair's error, and those bits
+    differ between processors, so a row names the one it ran on."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def versions() -> dict:
-    """Python, this checkout's commit and the package versions, for one row."""
-    out = {"python": platform.python_version(), "snk-bench-commit": _this_revision()}
+    """Python, this checkout's commit, the package versions and the processor (with the vector
+    instruction set torch's CPU kernels use, where torch is loaded), for one row."""
+    out = {"python": platform.python_version(), "snk-bench-commit": _this_revision(), "cpu": processor()}
+    if "torch" in sys.modules:  # a torch-free method does not load it only to say so
+        out["torch-cpu-capability"] = sys.modules["torch"].backends.cpu.get_cpu_capability()
     for pkg in PACKAGES:
         try:
             out[pkg] = metadata.version(pkg)

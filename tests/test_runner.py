@@ -163,9 +163,11 @@ def test_code_revision_is_the_commit_marked_dirty_by_tracked_changes(tmp_path):
 def test_rows_record_the_commit_of_this_checkout(tmp_path):
     plan = plan_run("synthetic", "nn-xyz", pairs=1, out=tmp_path)
     execute(plan, progress=False)
-    stored = store.load_rows(plan.rdir)[0]["versions"]["snk-bench-commit"]
+    versions = store.load_rows(plan.rdir)[0]["versions"]
     head = _git(Path(__file__).resolve().parents[1], "rev-parse", "HEAD")
-    assert stored in (head, head + "+dirty")
+    assert versions["snk-bench-commit"] in (head, head + "+dirty")
+    from eval.provenance import processor
+    assert versions["cpu"] == processor() and len(versions["cpu"]) > 2  # the processor the row ran on
 
 
 def test_matchers_that_take_ctx_get_the_pair_scratch_folder_and_quiet_flag(tmp_path):

@@ -34,6 +34,11 @@ def test_an_export_gives_the_same_tables_as_its_results_folder(default_results, 
     _invoke("export", "--results", str(res), "-o", str(shipped))
     assert (shipped / "pairs.csv.gz").read_bytes() == first
     assert sorted(p.name for p in shipped.iterdir()) == ["pairs.csv.gz", "runs.jsonl"]
+    from eval.export import read_shipped
+    from eval.provenance import processor
+
+    back = [row for *_, rows, _ in read_shipped(shipped) for row in rows]
+    assert len(back) == 19 and {row["versions"]["cpu"] for row in back} == {processor()}  # where each ran
 
     wide_a, runs_a = leaderboard(res, with_quoted=False)
     wide_b, runs_b = leaderboard(shipped, with_quoted=False)
