@@ -363,14 +363,16 @@ def prepare(dataset, output, target_verts, jobs, force, data_root):
 @click.option("--split", "splits", multiple=True, help="Only runs on these splits (test, train; default: all).")
 @click.option("--pairs-of", default=None, metavar="LABEL",
               help="Only the pairs the run LABEL has finished, in every run of its dataset (as report --pairs-of).")
+@click.option("--add", is_flag=True,
+              help="Keep the runs already in OUTPUT; an exported run replaces one with its label, dataset and split.")
 @DATA_ROOT
-def export(results, output, dsets, labels, splits, pairs_of, data_root):
+def export(results, output, dsets, labels, splits, pairs_of, add, data_root):
     """Write the per-pair records of stored runs (no arrays) as compact text: a folder that `report
     --results` reads on a clone without data or results (each run's median and curves computed here)."""
     from protocols import get_protocol
     from reports.tables import pairs_finished_by, run_dataset_label, run_label, total_pairs
 
-    from .export import export_runs
+    from .export import export_runs, is_shipped, shipped_parts
     from .store import read_runs, results_root
 
     names = {get_protocol(d)["name"] for d in dsets}
@@ -385,8 +387,15 @@ def export(results, output, dsets, labels, splits, pairs_of, data_root):
         raise click.ClickException("no stored run matches")
     totals = {"/".join(r.rdir.parts[-3:]): total_pairs(r.spec["dataset"], r.spec.get("split", "test"), data_root)
               for r in runs}
-    n_runs, n_rows = export_runs(runs, Path(output), totals)
-    click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}")
+    keep = []
+    if add and is_shipped(Path(output)):
+        which = lambda spec: (spec["dataset"], spec.get("split", "test"), run_label(spec))  # noqa: E731
+        replaced = {which(r.spec) for r in runs} | {"/".join(r.rdir.parts[-3:]) for r in runs}
+        keep = [(line, recs) for line, recs in shipped_parts(Path(output))
+                if which(line["spec"]) not in replaced and line["path"] not in replaced]
+    n_runs, n_rows = export_runs(runs, Path(output), totals, keep)
+    click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}"
+               + (f" ({len(keep)} runs kept from it)" if add else ""))
 
 
 if __name__ == "__main__":

@@ -53,17 +53,18 @@ def pooled_figures(run) -> dict:
             **{k: [round(v, 6) for v in summary[k]] if summary[k] else None for k in ("curve_025", "curve_010")}}
 
 
-def export_runs(runs: list, dest: Path, totals: dict) -> tuple[int, int]:
-    """Write the runs (eval.store.StoredRun, with `totals[run path]` their protocol pair counts) to `dest`;
-    (runs, pair rows) written. The files are byte-for-byte the same for the same rows."""
+def export_runs(runs: list, dest: Path, totals: dict, keep: list[tuple[dict, list[dict]]] = ()) -> tuple[int, int]:
+    """Write the runs (eval.store.StoredRun, with `totals[run path]` their protocol pair counts) to `dest`,
+    with `keep` (runs already shipped, from `shipped_parts`) beside them, in path order; (runs, pair
+    rows) written. The files are byte-for-byte the same for the same rows."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    lines, records = [], []
-    for run in runs:
-        path = "/".join(run.rdir.parts[-3:])
-        lines.append(json.dumps({"path": path, "spec": run.spec, "pairs_total": totals.get(path),
-                                 "pooled": pooled_figures(run)}, sort_keys=True))
-        records += [pair_record(path, r) for r in sorted(run.rows, key=lambda r: r["pair_id"])]
+    parts = [({"path": path, "spec": run.spec, "pairs_total": totals.get(path), "pooled": pooled_figures(run)},
+              [pair_record(path, r) for r in sorted(run.rows, key=lambda r: r["pair_id"])])
+             for run, path in ((run, "/".join(run.rdir.parts[-3:])) for run in runs)]
+    parts = sorted([*parts, *keep], key=lambda part: part[0]["path"])
+    lines = [json.dumps(line, sort_keys=True) for line, _ in parts]
+    records = [rec for _, recs in parts for rec in recs]
     (dest / RUNS_FILE).write_text("\n".join(lines) + "\n")
     text = pd.DataFrame.from_records(records, columns=list(pair_record("", {"pair_id": ""}))).to_csv(
         index=False, float_format="%.6g")
@@ -72,6 +73,18 @@ def export_runs(runs: list, dest: Path, totals: dict) -> tuple[int, int]:
         gz.write(text.encode())
     (dest / PAIRS_FILE).write_bytes(buf.getvalue())
     return len(lines), len(records)
+
+
+def shipped_parts(folder: Path) -> list[tuple[dict, list[dict]]]:
+    """(run line, pair records) of every run of a shipped folder, as written: what an export that adds
+    runs to the folder keeps of it (the runs of results folders that may no longer exist)."""
+    folder = Path(folder)
+    runs = [json.loads(line) for line in (folder / RUNS_FILE).read_text().splitlines() if line.strip()]
+    pairs = pd.read_csv(folder / PAIRS_FILE, keep_default_na=True, dtype={"pair_id": str, "error": str})
+    by_run: dict[str, list[dict]] = {}
+    for rec in pairs.to_dict("records"):
+        by_run.setdefault(rec["run"], []).append(rec)
+    return [(r, by_run.get(r["path"], [])) for r in runs]
 
 
 def _row(rec: dict) -> dict:

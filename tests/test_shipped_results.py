@@ -12,6 +12,7 @@ from click.testing import CliRunner
 
 from eval.cli import main
 from eval.runner import execute, plan_run
+from eval.store import read_runs
 from reports.tables import leaderboard, render
 
 REPO = Path(__file__).resolve().parents[1]
@@ -71,6 +72,26 @@ def test_export_selects_runs_and_says_when_none_matches(tmp_path):
     result = CliRunner().invoke(main, ["export", "--results", str(res), "-o", str(shipped), "--split", "train"])
     assert result.exit_code != 0 and "no stored run matches" in result.output  # the run is on the test split
     assert "wrote 1 runs" in _invoke("export", "--results", str(res), "-o", str(shipped), "--split", "test")
+
+
+def test_export_add_keeps_the_shipped_runs_and_replaces_one_of_the_same_label(tmp_path):
+    """With --add, runs already shipped stay (their records as written) when their results folder is
+    gone; an exported run replaces a shipped one of the same label, dataset and split."""
+    first, second, shipped = tmp_path / "first", tmp_path / "second", tmp_path / "shipped"
+    execute(plan_run("synthetic", "nn-xyz", pairs=2, out=first), progress=False)
+    execute(plan_run("synthetic", "zoomout", pairs=2, out=first), progress=False)
+    _invoke("export", "--results", str(first), "-o", str(shipped))
+    before = (shipped / "pairs.csv.gz").read_bytes()
+    execute(plan_run("synthetic", "nn-xyz", pairs=5, out=second), progress=False)  # the same label, more pairs
+    execute(plan_run("synthetic", "wks", pairs=3, out=second), progress=False)
+    assert "(1 runs kept from it)" in _invoke("export", "--results", str(second), "-o", str(shipped), "--add")
+    _, runs = leaderboard(shipped, with_quoted=False)
+    assert dict(zip(runs["method"], runs["pairs"])) == {"nn-xyz": 5, "wks": 3, "zoomout": 2}
+    zoomout = [r for r in read_runs(shipped) if r.spec["method"] == "zoomout"]
+    old = [r for r in read_runs(first) if r.spec["method"] == "zoomout"]
+    assert [r["mean_error_x100"] for r in zoomout[0].rows] == pytest.approx([r["mean_error_x100"] for r in old[0].rows], rel=1e-5)
+    _invoke("export", "--results", str(first), "-o", str(shipped))  # without --add: only what is exported now
+    assert (shipped / "pairs.csv.gz").read_bytes() == before
 
 
 BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --no-details --heading-level 3 -->"  # as bench/readme_tables.py
