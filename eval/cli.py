@@ -372,7 +372,7 @@ def export(results, output, dsets, labels, splits, pairs_of, add, data_root):
     from protocols import get_protocol
     from reports.tables import pairs_finished_by, run_dataset_label, run_label, total_pairs
 
-    from .export import export_runs, is_shipped, shipped_parts
+    from .export import export_runs, is_shipped, run_path, shipped_parts
     from .store import read_runs, results_root
 
     names = {get_protocol(d)["name"] for d in dsets}
@@ -385,14 +385,13 @@ def export(results, output, dsets, labels, splits, pairs_of, add, data_root):
         runs = [r for r in runs if r.rows]
     if not runs:
         raise click.ClickException("no stored run matches")
-    totals = {"/".join(r.rdir.parts[-3:]): total_pairs(r.spec["dataset"], r.spec.get("split", "test"), data_root)
+    totals = {run_path(r): total_pairs(r.spec["dataset"], r.spec.get("split", "test"), data_root)
               for r in runs}
     keep = []
     if add and is_shipped(Path(output)):
         which = lambda spec: (spec["dataset"], spec.get("split", "test"), run_label(spec))  # noqa: E731
-        replaced = {which(r.spec) for r in runs} | {"/".join(r.rdir.parts[-3:]) for r in runs}
-        keep = [(line, recs) for line, recs in shipped_parts(Path(output))
-                if which(line["spec"]) not in replaced and line["path"] not in replaced]
+        replaced = {which(r.spec) for r in runs}  # a run of the same path has the same spec, so this label
+        keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if which(line["spec"]) not in replaced]
     n_runs, n_rows = export_runs(runs, Path(output), totals, keep)
     click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}"
                + (f" ({len(keep)} runs kept from it)" if add else ""))

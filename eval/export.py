@@ -22,6 +22,11 @@ DIAGNOSTICS = ("orientation", "distortion")
 FIGURES = ("n_points", "mean_error_x100", "median_error_x100", "auc", "mean_error_flip_x100")
 
 
+def run_path(run) -> str:
+    """A stored run's path as a shipped folder names it: dataset/method/run key."""
+    return "/".join(run.rdir.parts[-3:])
+
+
 def is_shipped(folder: Path) -> bool:
     return (Path(folder) / RUNS_FILE).is_file()
 
@@ -59,9 +64,9 @@ def export_runs(runs: list, dest: Path, totals: dict, keep: list[tuple[dict, lis
     rows) written. The files are byte-for-byte the same for the same rows."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    parts = [({"path": path, "spec": run.spec, "pairs_total": totals.get(path), "pooled": pooled_figures(run)},
-              [pair_record(path, r) for r in sorted(run.rows, key=lambda r: r["pair_id"])])
-             for run, path in ((run, "/".join(run.rdir.parts[-3:])) for run in runs)]
+    parts = [({"path": run_path(run), "spec": run.spec, "pairs_total": totals.get(run_path(run)),
+               "pooled": pooled_figures(run)},
+              [pair_record(run_path(run), r) for r in sorted(run.rows, key=lambda r: r["pair_id"])]) for run in runs]
     parts = sorted([*parts, *keep], key=lambda part: part[0]["path"])
     lines = [json.dumps(line, sort_keys=True) for line, _ in parts]
     records = [rec for _, recs in parts for rec in recs]
@@ -104,11 +109,5 @@ def _row(rec: dict) -> dict:
 
 def read_shipped(folder: Path) -> list[tuple[str, dict, int | None, list[dict], dict | None]]:
     """(run path, spec, protocol pair count, rows, pooled figures) for every run of a shipped folder."""
-    folder = Path(folder)
-    runs = [json.loads(line) for line in (folder / RUNS_FILE).read_text().splitlines() if line.strip()]
-    pairs = pd.read_csv(folder / PAIRS_FILE, keep_default_na=True, dtype={"pair_id": str, "error": str})
-    pairs = pairs.astype(object).where(pairs.notna(), None)
-    by_run: dict[str, list[dict]] = {}
-    for rec in pairs.to_dict("records"):
-        by_run.setdefault(rec["run"], []).append(_row(rec))
-    return [(r["path"], r["spec"], r.get("pairs_total"), by_run.get(r["path"], []), r.get("pooled")) for r in runs]
+    return [(r["path"], r["spec"], r.get("pairs_total"), [_row(rec) for rec in recs], r.get("pooled"))
+            for r, recs in shipped_parts(folder)]
