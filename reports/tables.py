@@ -179,14 +179,18 @@ def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False, pai
                 stored: list[store.StoredRun] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(wide table: methods x datasets of mean error x100, long table of every measured run).
 
-    With `coverage`, the cells are text and a run over part of its split is marked '(n/N pairs)'.
+    Runs of registered ablations are in the long table and the ablation table, not the wide one: they
+    are variants of a method on a sample, not entries. With `coverage`, the cells are text and a run
+    over part of its split is marked '(n/N pairs)'.
     """
     runs = collect_runs(out, pairs_of, stored)
     cols = ["dataset", "method", "kind", "mean_error_x100"]
-    frames = [runs[cols].copy()] if len(runs) else []
+    ablations = {name for name, m in available().items() if m.get("ablation_of")}
+    entries = runs[[label.split("[")[0] not in ablations for label in runs["method"]]] if len(runs) else runs
+    frames = [entries[cols].copy()] if len(entries) else []
     if coverage and frames:
         frames[0]["mean_error_x100"] = [coverage_cell(m, p, t) for m, p, t in
-                                        zip(runs["mean_error_x100"], runs["pairs"], runs["pairs_total"])]
+                                        zip(entries["mean_error_x100"], entries["pairs"], entries["pairs_total"])]
     if with_quoted:
         frames.append(quoted_rows().astype({"mean_error_x100": object}) if coverage else quoted_rows())
     both = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols)

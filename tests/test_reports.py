@@ -202,7 +202,7 @@ def test_ablation_table_sets_each_ablation_beside_its_method_on_the_same_pairs(t
     from baselines.matchers import match_nn_xyz
     from eval import matchers, store
     from protocols import ABLATIONS_QUOTED
-    from reports.tables import ablation_table
+    from reports.tables import ablation_table, leaderboard
 
     def reversed_map(shape1, shape2, cfg):  # a deliberately bad map: the nearest-neighbour map read backwards
         out = match_nn_xyz(shape1, shape2, cfg)
@@ -234,6 +234,9 @@ def test_ablation_table_sets_each_ablation_beside_its_method_on_the_same_pairs(t
     oracle_mean = next(iter(store.load_rows(base_oracle.rdir)))["mean_error_x100"]
     assert abs(row["base on the same pairs"] - oracle_mean) < 1e-9 and oracle_mean != rows[two[0]]["mean_error_x100"]
     assert "## Ablations" in render(tmp_path, "md") and "## Ablations" not in render(tmp_path, "md", with_details=False)
+    wide, runs = leaderboard(tmp_path, with_quoted=False)  # ablations: in every run's table, not on the board
+    assert set(wide["method"]) == {"nn-xyz", "nn-xyz[align=oracle]"}
+    assert {"nn-xyz-reversed", "nn-xyz-reversed[align=oracle]"} <= set(runs["method"])
     quoted = pd.read_csv(ABLATIONS_QUOTED)
     registered = {n for n, m in matchers.available().items() if m.get("ablation_of") == "snk"}
     assert set(quoted["method"]) == registered | {"snk"} and len(registered) == 10
