@@ -7,19 +7,16 @@
 # ablation after the other, each on the whole sample: a run stopped part-way leaves whole ablations.
 # DATASETS (default "faust smal") sets the datasets, in that order. Resumable: rerun the same command.
 set -u
-POS=()
-while [ $# -gt 0 ] && [ "$1" != "--" ]; do POS+=("$1"); shift; done
-[ "${1:-}" = "--" ] && shift
+source "$(dirname "$0")/common.sh"
 OUT=${POS[0]:?results folder}
 JOBS=${POS[1]:-2}
 PAIRS=${POS[2]:-20}
-TC=$(ls /usr/lib/*/libtcmalloc.so.4 2>/dev/null | head -1)
 DATASETS=${DATASETS:-"faust smal"}
 ABLATIONS=$(python -c "from snk.matcher import ABLATIONS; print(' '.join(ABLATIONS))") || exit 1
 for D in $DATASETS; do
     for M in snk $ABLATIONS; do
         echo "== $D $M"
         LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$M" --jobs "$JOBS" --results "$OUT" --pairs "$PAIRS" \
-            --retry-failed --no-plot "$@" || exit 1
+            --retry-failed --no-plot ${OPTS[@]+"${OPTS[@]}"} || exit 1
     done
 done

@@ -8,22 +8,19 @@
 # early still covers all four datasets (the sample's rows are the full run's rows: nothing is repeated).
 # DATASETS (default "faust smal shrec19 scape") sets which datasets run, in that order.
 set -u
-POS=()
-while [ $# -gt 0 ] && [ "$1" != "--" ]; do POS+=("$1"); shift; done
-[ "${1:-}" = "--" ] && shift
+source "$(dirname "$0")/common.sh"
 OUT=${POS[0]:?results folder}
 JOBS=${POS[1]:-2}
 FIRST=${POS[2]:-}
 METHOD=${METHOD:-snk}
-TC=$(ls /usr/lib/*/libtcmalloc.so.4 2>/dev/null | head -1)
 DATASETS=${DATASETS:-"faust smal shrec19 scape"}
 snk-bench prepare shrec19 >/dev/null || exit 1  # the rebuilt SHREC'19 copy (seconds)
 if [ -n "$FIRST" ]; then
     for D in $DATASETS; do
         LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --results "$OUT" --pairs "$FIRST" \
-            --retry-failed --no-plot "$@" || exit 1
+            --retry-failed --no-plot ${OPTS[@]+"${OPTS[@]}"} || exit 1
     done
 fi
 for D in $DATASETS; do
-    LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --results "$OUT" --retry-failed "$@" || exit 1
+    LD_PRELOAD=${TC} snk-bench run --dataset "$D" --method "$METHOD" --jobs "$JOBS" --results "$OUT" --retry-failed ${OPTS[@]+"${OPTS[@]}"} || exit 1
 done
