@@ -185,7 +185,7 @@ def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False, pai
     """
     runs = collect_runs(out, pairs_of, stored)
     cols = ["dataset", "method", "kind", "mean_error_x100"]
-    ablations = {name for name, m in available().items() if m.get("ablation_of")}
+    ablations = ablation_bases()
     entries = runs[[label.split("[")[0] not in ablations for label in runs["method"]]] if len(runs) else runs
     frames = [entries[cols].copy()] if len(entries) else []
     if coverage and frames:
@@ -249,12 +249,17 @@ def to_latex(df: pd.DataFrame, caption: str) -> str:
     return "\n".join(lines)
 
 
+def ablation_bases() -> dict[str, str]:
+    """Every registered ablation: the method it is an ablation of."""
+    return {name: m["ablation_of"] for name, m in available().items() if m.get("ablation_of")}
+
+
 def ablation_table(out: Path, stored: list[store.StoredRun] | None = None) -> pd.DataFrame:
     """Every stored run of a registered ablation beside its base method run with the same options (an
     ablation under `align=oracle` beside `snk[align=oracle]`) on the same pairs: per dataset, the
     ablation's mean, the base method's mean over the pairs the ablation has finished, and the paper's
     number where it quotes one. Empty without such runs."""
-    ablations = {name: m["ablation_of"] for name, m in available().items() if m.get("ablation_of")}
+    ablations = ablation_bases()
     runs = [r for r in (store.read_runs(out) if stored is None else stored) if r.spec.get("split", "test") == "test"]
     quoted = pd.read_csv(ABLATIONS_QUOTED)
     quoted = {(m, d): v for m, d, v in zip(quoted["method"], quoted["dataset"], quoted["mean_geodesic_error_x100"])}
