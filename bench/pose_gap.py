@@ -1,0 +1,125 @@
+"""Where the zero-shot `snk` row loses to the `align=oracle` row of the same dataset, pair by pair: in the
+pose the zero-shot pipeline chose, or in fits that differ from nearly the same pose.
+
+    python bench/pose_gap.py --results RESULTS --dataset faust [--oracle-results results] [--near 30]
+        [--zero-shot snk] [--oracle "snk[align=oracle]"] [--worse 5]
+
+The zero-shot run must be a results folder (its rows hold the pose candidates and the choice); the
+oracle run may be a shipped folder (`--oracle-results`, default RESULTS). For every pair both runs
+finished, the angle between the rotation the zero-shot pipeline chose and the oracle rotation
+(Procrustes on the ground truth, recomputed here from the data) sorts the pair into "near" (at most
+`--near` degrees) or "far"; the candidate closest to the oracle tells whether a right pose was among
+the hypotheses. Prints both means, their gap, how much of the gap each group carries
+(its summed differences over all pairs), and the pairs where one row is worse than the other by more
+than `--worse`, with the zero-shot choice, its angle and its flip-aware error.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+
+def candidate_angles(row: dict, R_oracle: np.ndarray) -> dict[str, float]:
+    """Degrees between each pose candidate of a zero-shot row and the oracle rotation."""
+    from eval.align import rotation_angle
+
+    return {name: rotation_angle(np.asarray(c["rotation"], dtype=np.float64).T @ R_oracle)
+            for name, c in row["info"]["align_candidates"].items()}
+
+
+def split_gap(pairs: list[dict], near: float) -> dict:
+    """pairs: {"zs", "oracle", "angle"} per pair -> both means, the gap, and per group ("near", "far")
+    its pair count, its means and its share of the gap (summed differences / all pairs)."""
+    n = len(pairs)
+    out = {"pairs": n, "zero_shot": float(np.mean([p["zs"] for p in pairs])),
+           "oracle": float(np.mean([p["oracle"] for p in pairs]))}
+    out["gap"] = out["zero_shot"] - out["oracle"]
+    for name, members in (("near", [p for p in pairs if p["angle"] <= near]),
+                          ("far", [p for p in pairs if p["angle"] > near])):
+        out[name] = {"pairs": len(members),
+                     "zero_shot": float(np.mean([p["zs"] for p in members])) if members else float("nan"),
+                     "oracle": float(np.mean([p["oracle"] for p in members])) if members else float("nan"),
+                     "gap_share": float(sum(p["zs"] - p["oracle"] for p in members) / n)}
+    return out
+
+
+def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: str, oracle_label: str) -> list[dict]:
+    """One record per pair both runs finished: errors, the zero-shot choice, its angle from the oracle."""
+    from eval import datasets as ds
+    from eval import store
+    from eval.align import rigid_rotation
+    from protocols import get_protocol
+    from reports.tables import largest_runs
+
+    entry, root = get_protocol(dataset), ds.data_root()
+    zs_runs = largest_runs([r for r in store.read_runs(results) if r.spec.get("dataset") == entry["name"]], zs_label)
+    or_runs = largest_runs([r for r in store.read_runs(oracle_results) if r.spec.get("dataset") == entry["name"]],
+                           oracle_label)
+    common = sorted(set(zs_runs) & set(or_runs))
+    if not common:
+        raise SystemExit(f"no {entry['name']} runs labelled {zs_label!r} in {results} and {oracle_label!r} in {oracle_results}")
+    col = common[0]
+    zs, oracle = zs_runs[col], or_runs[col]
+    if zs.shipped:
+        raise SystemExit(f"{zs.rdir}: a shipped run holds no pose candidates; point --results at the run's results folder")
+    by_id = {p.id: p for p in ds.all_pairs(entry, root, zs.spec.get("split", "test"))[0]}
+    oracle_err = {r["pair_id"]: r["mean_error_x100"] for r in oracle.ok}
+    records = []
+    for row in sorted(zs.ok, key=lambda r: r["pair_id"]):
+        if row["pair_id"] not in oracle_err:
+            continue
+        p = by_id[row["pair_id"]]
+        s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
+        truth = ds.pair_truth(entry, root, p)
+        R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
+        angles = candidate_angles(row, R_oracle)
+        closest = min(angles, key=angles.get)
+        records.append({"pair": row["pair_id"], "zs": row["mean_error_x100"], "oracle": oracle_err[row["pair_id"]],
+                        "zs_flip": row.get("mean_error_flip_x100"), "choice": row["info"]["align_choice"],
+                        "contest": list(row["info"].get("align_contest") or []),
+                        "angles": angles, "angle": angles[row["info"]["align_choice"]], "closest": closest,
+                        "closest_angle": angles[closest]})
+    return records
+
+
+def report(records: list[dict], near: float, worse: float) -> None:
+    s = split_gap(records, near)
+    print(f"{s['pairs']} pairs: zero-shot {s['zero_shot']:.2f}, oracle {s['oracle']:.2f}, gap {s['gap']:+.2f} "
+          f"({100 * s['gap'] / s['oracle']:+.0f} % of the oracle mean)")
+    for name, text in (("near", f"chosen pose within {near:g} degrees of the oracle"), ("far", f"beyond {near:g} degrees")):
+        g = s[name]
+        print(f"  {text}: {g['pairs']} pairs, zero-shot {g['zero_shot']:.2f}, oracle {g['oracle']:.2f}, "
+              f"share of the gap {g['gap_share']:+.2f}")
+    print(f"  pose contests run: {sum(bool(r['contest']) for r in records)}; far pairs with a candidate within "
+          f"{near:g} degrees: {sum(r['angle'] > near >= r['closest_angle'] for r in records)}")
+    for title, keep in ((f"zero-shot worse by more than {worse:g}", lambda r: r["zs"] - r["oracle"] > worse),
+                        (f"oracle worse by more than {worse:g}", lambda r: r["oracle"] - r["zs"] > worse)):
+        rows = [r for r in records if keep(r)]
+        print(f"\n{title}: {len(rows)} pairs")
+        for r in sorted(rows, key=lambda r: abs(r["zs"] - r["oracle"]), reverse=True):
+            flip = "" if r["zs_flip"] is None else f", flip-aware {r['zs_flip']:.2f}"
+            contest = f" (contest of {', '.join(r['contest'])})" if r["contest"] else ""
+            print(f"  {r['pair']:<30} zero-shot {r['zs']:6.2f}{flip}, oracle {r['oracle']:6.2f}; chose {r['choice']} "
+                  f"{r['angle']:.0f} degrees from the oracle{contest}, closest candidate {r['closest']} "
+                  f"{r['closest_angle']:.0f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", required=True, type=Path)
+    ap.add_argument("--oracle-results", type=Path, default=None)
+    ap.add_argument("--dataset", required=True)
+    ap.add_argument("--zero-shot", default="snk", help="label of the zero-shot run, as the leaderboard names it")
+    ap.add_argument("--oracle", default="snk[align=oracle]")
+    ap.add_argument("--near", type=float, default=30.0)
+    ap.add_argument("--worse", type=float, default=5.0)
+    args = ap.parse_args()
+    records = measured_pairs(args.results, args.oracle_results or args.results, args.dataset, args.zero_shot, args.oracle)
+    report(records, args.near, args.worse)
+
+
+if __name__ == "__main__":
+    main()

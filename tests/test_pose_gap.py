@@ -1,0 +1,60 @@
+"""bench/pose_gap.py splits the gap between a zero-shot and an oracle-aligned run by the chosen pose."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eval import store
+from eval.runner import execute, plan_run
+from reports.tables import run_label
+
+SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "pose_gap.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("pose_gap", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_gap_split_by_the_chosen_pose():
+    pairs = [{"zs": 2.0, "oracle": 1.0, "angle": 5.0}, {"zs": 1.0, "oracle": 3.0, "angle": 29.0},
+             {"zs": 50.0, "oracle": 2.0, "angle": 95.0}, {"zs": 3.0, "oracle": 3.0, "angle": 170.0}]
+    s = _script().split_gap(pairs, near=30)
+    assert s["pairs"] == 4 and s["zero_shot"] == pytest.approx(14.0) and s["oracle"] == pytest.approx(2.25)
+    assert s["near"]["pairs"] == 2 and s["far"]["pairs"] == 2
+    assert s["near"]["gap_share"] == pytest.approx(-0.25) and s["far"]["gap_share"] == pytest.approx(12.0)
+    assert s["near"]["gap_share"] + s["far"]["gap_share"] == pytest.approx(s["gap"])
+    assert s["far"]["zero_shot"] == pytest.approx(26.5) and s["near"]["oracle"] == pytest.approx(2.0)
+
+
+def test_angles_of_a_real_zero_shot_row_against_the_oracle(tmp_path, capsys):
+    from eval.align import rotation_angle
+
+    sets = {"iterations": 4, "zoomout_final": 30}
+    runs = {}
+    for align in ("auto", "oracle"):
+        plan = plan_run("synthetic", "snk", {**sets, "align": align}, pair="blob_00,blob_02", out=tmp_path)
+        execute(plan, progress=False)
+        runs[align] = (run_label(store.read_run(plan.rdir).spec), store.load_rows(plan.rdir)[0])
+    pose_gap = _script()
+    records = pose_gap.measured_pairs(tmp_path, tmp_path, "synthetic", runs["auto"][0], runs["oracle"][0])
+    assert len(records) == 1
+    rec, zs_row, oracle_row = records[0], runs["auto"][1], runs["oracle"][1]
+    assert rec["zs"] == zs_row["mean_error_x100"] and rec["oracle"] == oracle_row["mean_error_x100"]
+    assert rec["choice"] == zs_row["info"]["align_choice"]
+    # The oracle row applied the oracle rotation: the stored pose (identity) is that far from it.
+    R_oracle = np.asarray(oracle_row["info"]["align_rotation"])
+    angles = pose_gap.candidate_angles(zs_row, R_oracle)
+    assert angles["none"] == pytest.approx(rotation_angle(R_oracle), abs=1e-6)
+    assert len(angles) > 1 and max(angles.values()) > 10  # turned hypotheses: a transposed oracle would show
+    assert rec["angles"] == pytest.approx(angles, abs=1e-6)  # the oracle recomputed from the data is the run's
+    assert rec["angle"] == pytest.approx(angles[rec["choice"]], abs=1e-6)
+    assert rec["closest_angle"] == pytest.approx(min(angles.values()), abs=1e-6)
+    pose_gap.report(records, near=30, worse=0)
+    assert "1 pairs: zero-shot" in capsys.readouterr().out
