@@ -1,11 +1,19 @@
-"""Does SNK's own loss tell a good starting pose from a bad one? For training pairs, SNK is fitted from
-two ground-truth-free pose hypotheses of `align=auto` (the stored pose `none` and the rigid fit `fit`);
-per fit it prints the hypothesis's angle to the oracle rotation, the error and SNK's best loss.
+"""Does SNK's own loss tell a good starting pose from a bad one, and would another ground-truth-free
+criterion do better? For training pairs, SNK is fitted from each pose hypothesis of a contest; per fit
+it prints the hypothesis's angle to the oracle rotation, the error, SNK's best loss, the rigid score of
+`align=auto` and the two map diagnostics.
 
     SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_contest.py scape:mesh004__mesh040 faust:tr_reg_002__tr_reg_008 [--out FILE.jsonl]
+    SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_contest.py --dataset faust --pairs 60 --out FILE.jsonl
 
-The last lines say on how many pairs the lower loss went with the lower error: what the harness's pose
-contest (`pose_contest=far`, eval/evaluate.py) relies on. Each fit takes the time of one `snk` pair.
+Named pairs are fitted from `--hypotheses` (default the stored pose `none` and the rigid fit `fit`).
+With `--dataset D --pairs N`, a spread sample of N training pairs is aligned as `snk`'s defaults do
+and only the pairs the default rule sends to a contest are fitted, from the hypotheses of that
+contest: how often the default contest errs on the data it runs on. `--out` keeps one JSON line per
+fit and is read back, so a stopped run resumes. The last lines say, per criterion (lowest loss,
+lowest distortion, highest orientation, lowest rigid score), on how many pairs it picked the fit of
+lower error and the mean error of its picks, beside the better fit of each pair. Each fit takes the
+time of one `snk` pair.
 """
 
 from __future__ import annotations
@@ -13,54 +21,109 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
+CRITERIA = {"loss (the default)": lambda r: r["best_loss"], "distortion": lambda r: r["distortion"],
+            "orientation": lambda r: -r["orientation"], "rigid score": lambda r: r["score"]}
 
-def main() -> None:
+
+def contested_pairs(dataset: str, n: int) -> list[tuple[str, str, list[str]]]:
+    """(dataset, pair id, contest) for the pairs of a spread training sample that `snk`'s default pose
+    rule sends to a contest."""
     from eval import datasets as ds
-    from eval.align import align_source, rigid_rotation, rotated, rotation_angle
+    from eval.align import align_source, resolve_prior
+    from eval.matchers import resolve_config
+    from protocols import get_protocol
+
+    cfg = resolve_config("snk")
+    entry, root = get_protocol(dataset), ds.data_root()
+    prior = resolve_prior(cfg["align_prior"], entry)
+    found = []
+    for p in ds.spread_sample(ds.all_pairs(entry, root, "train")[0], n):
+        s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
+        _, _, info = align_source("auto", s1, s2, ds.pair_truth(entry, root, p), prior, cfg["pose_contest"])
+        if len(info.get("align_contest") or []) >= 2:
+            found.append((dataset, p.id, list(info["align_contest"])))
+    print(f"{dataset}: {len(found)} of {n} training pairs go to a pose contest", flush=True)
+    return found
+
+
+def fit_hypothesis(dataset: str, pid: str, hyp: str) -> dict:
+    """SNK fitted from one pose hypothesis of `align=auto`: the fit's record."""
+    from eval import datasets as ds
+    from eval.align import align_source, resolve_prior, rigid_rotation, rotated, rotation_angle
+    from eval.diagnostics import map_diagnostics
     from eval.matchers import resolve_config
     from eval.metrics import pair_errors
     from protocols import get_protocol
     from snk.matcher import fit_copies, output_map
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("pairs", nargs="+", metavar="DATASET:PAIR_ID", help="training pairs, ids as `snk-bench pairs --split train` names them")
-    ap.add_argument("--hypotheses", default="none,fit")
-    ap.add_argument("--out", default=None, help="append one JSON line per fit here")
-    args = ap.parse_args()
-    out = open(args.out, "a") if args.out else None
     cfg = resolve_config("snk")
-    agree = 0
-    for item in args.pairs:
-        name, _, pid = item.partition(":")
-        entry, root = get_protocol(name), ds.data_root()
-        pair = {p.id: p for p in ds.all_pairs(entry, root, "train")[0]}[pid]
-        s1, s2 = ds.load_shape(entry, root, pair.shape1), ds.load_shape(entry, root, pair.shape2)
-        gt = ds.pair_truth(entry, root, pair)
-        R_oracle = rigid_rotation(s2.verts_unit[gt["idx2"]], s1.verts_unit[gt["idx1"]])
-        _, _, info = align_source("auto", s1, s2, gt, "upright")
-        src, rows = s1.geodesics(ds.eval_sources(entry, root, pair.shape1))
-        recs = []
-        for hyp in args.hypotheses.split(","):
-            R = np.asarray(info["align_candidates"][hyp]["rotation"])
-            s2_posed = rotated(s2, R)
-            t0 = time.perf_counter()
-            res = fit_copies(s1, s2_posed, cfg)
-            p2p_21, _ = output_map(s1, s2_posed, res["c1"], res["c2"], res["fit"]["X3"], res["fit"]["C12"], cfg)
-            rec = {"pair": pid, "hyp": hyp, "off": rotation_angle(R.T @ R_oracle),
-                   "error": float(100 * pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows).mean()),
-                   "best_loss": float(res["fit"]["info"]["best_loss"]), "s": time.perf_counter() - t0}
+    entry, root = get_protocol(dataset), ds.data_root()
+    pair = {p.id: p for p in ds.all_pairs(entry, root, "train")[0]}[pid]
+    s1, s2 = ds.load_shape(entry, root, pair.shape1), ds.load_shape(entry, root, pair.shape2)
+    gt = ds.pair_truth(entry, root, pair)
+    R_oracle = rigid_rotation(s2.verts_unit[gt["idx2"]], s1.verts_unit[gt["idx1"]])
+    _, _, info = align_source("auto", s1, s2, gt, resolve_prior(cfg["align_prior"], entry))
+    src, rows = s1.geodesics(ds.eval_sources(entry, root, pair.shape1))
+    cand = info["align_candidates"][hyp]
+    R = np.asarray(cand["rotation"])
+    s2_posed = rotated(s2, R)
+    t0 = time.perf_counter()
+    res = fit_copies(s1, s2_posed, cfg)
+    p2p_21, _ = output_map(s1, s2_posed, res["c1"], res["c2"], res["fit"]["X3"], res["fit"]["C12"], cfg)
+    diag = map_diagnostics(p2p_21, s1, s2_posed)
+    return {"dataset": dataset, "pair": pid, "hyp": hyp, "off": rotation_angle(R.T @ R_oracle),
+            "error": float(100 * pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows).mean()),
+            "best_loss": float(res["fit"]["info"]["best_loss"]), "score": float(cand["score"]),
+            "distortion": diag["distortion"], "orientation": diag["orientation"], "s": time.perf_counter() - t0}
+
+
+def summary(recs: list[dict]) -> None:
+    by_pair: dict[tuple, list[dict]] = {}
+    for r in recs:
+        by_pair.setdefault((r["dataset"], r["pair"]), []).append(r)
+    contests = [fits for fits in by_pair.values() if len(fits) >= 2]
+    if not contests:
+        print("no pair has two fits")
+        return
+    best = [min(f["error"] for f in fits) for fits in contests]
+    print(f"\n{len(contests)} pairs; the better fit of each: mean error {np.mean(best):.2f}")
+    for name, key in CRITERIA.items():
+        picks = [min(fits, key=key)["error"] for fits in contests]
+        agree = sum(p == b for p, b in zip(picks, best))
+        print(f"  {name:<20} picked the better fit on {agree} of {len(contests)} pairs, mean error {np.mean(picks):.2f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("named", nargs="*", metavar="DATASET:PAIR_ID", help="training pairs, ids as `snk-bench pairs --split train` names them")
+    ap.add_argument("--hypotheses", default="none,fit", help="for named pairs")
+    ap.add_argument("--dataset", action="append", default=[], help="with --pairs: fit the contested pairs of its sample")
+    ap.add_argument("--pairs", dest="sample", type=int, default=60, help="the sample's size, with --dataset")
+    ap.add_argument("--out", type=Path, default=None, help="one JSON line per fit, read back to resume")
+    args = ap.parse_args()
+    todo = [(name, pid, args.hypotheses.split(",")) for name, _, pid in (p.partition(":") for p in args.named)]
+    for dataset in args.dataset:
+        todo += contested_pairs(dataset, args.sample)
+    recs = [json.loads(line) for line in args.out.read_text().splitlines()] if args.out and args.out.is_file() else []
+    done = {(r["dataset"], r["pair"], r["hyp"]) for r in recs}
+    wanted = {(d, pid, h) for d, pid, hyps in todo for h in hyps}
+    for dataset, pid, hyps in todo:
+        for hyp in hyps:
+            if (dataset, pid, hyp) in done:
+                continue
+            rec = fit_hypothesis(dataset, pid, hyp)
             recs.append(rec)
-            print(f"{pid} {hyp:>5}: {rec['off']:6.1f} deg off, error {rec['error']:6.2f}, best loss {rec['best_loss']:7.2f}",
+            print(f"{pid} {hyp:>10}: {rec['off']:6.1f} deg off, error {rec['error']:6.2f}, best loss {rec['best_loss']:7.2f}, "
+                  f"score {rec['score']:.3f}, distortion {rec['distortion']:.3f}, orientation {rec['orientation']:.2f}",
                   flush=True)
-            if out:
-                out.write(json.dumps(rec) + "\n")
-                out.flush()
-        by_loss = min(recs, key=lambda r: r["best_loss"])
-        agree += by_loss["error"] == min(r["error"] for r in recs)
-    print(f"lower loss went with lower error on {agree} of {len(args.pairs)} pairs")
+            if args.out:
+                with args.out.open("a") as fh:
+                    fh.write(json.dumps(rec) + "\n")
+    summary([r for r in recs if (r["dataset"], r["pair"], r["hyp"]) in wanted])
 
 
 if __name__ == "__main__":

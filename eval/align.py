@@ -45,8 +45,23 @@ ALIGN_RULES = {"auto": "pose hypotheses (none, fit, trimmed fit, raw-wks fit, th
                        "by rms residual through the mirror-checked wks map after ZoomOut 30->60; no prior: lowest, in "
                        f"the target's canonical frame; upright: the stored pose unless a score < {UPRIGHT_MARGIN:g} x its "
                        f"own, a winner over {UPRIGHT_ANGLE:g} degrees away contested against it by the matcher's objective"}
-POSE_CONTESTS = ("far", "turns", "off")  # which hypotheses the matcher's own objective settles (see choose_pose)
+# (with `contest_pick` in a run's configuration, that option says what settles the contest instead)
+POSE_CONTESTS = ("far", "turns", "off")  # which hypotheses go to a contest (see choose_pose)
 DEFAULT_POSE_CONTEST = "far"
+# What settles a contest, once the matcher has run from each of its hypotheses: the map with the highest
+# orientation score, the lowest geodesic distortion, or the matcher's own lowest objective (SNK's loss,
+# the rule before the option). On the 18 contests of 60-pair FAUST_r and SCAPE_r training samples the
+# loss picked the better fit on 9 (mean error x100 of its picks 14.78), the distortion on 13 (11.41), the
+# orientation score on 12 (8.19; the better fit of each pair: 5.31) (docs/experiments.md, section 37).
+CONTEST_PICKS = ("orientation", "distortion", "objective")
+DEFAULT_CONTEST_PICK = "orientation"
+CONTEST_PICK_BEFORE = "objective"  # what runs stored before the option ran with
+
+
+def contests_possible(prior: str, contest: str) -> bool:
+    """Whether `choose_pose` can start a contest under this resolved prior and `pose_contest`: only then
+    does `contest_pick` belong in a run's configuration."""
+    return contest == "turns" or (prior != "none" and contest != "off")
 
 
 def rigid_rotation(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -207,7 +222,19 @@ def pose_shapes(shape1, shape2, info: dict, name: str) -> tuple[object, object]:
     return rotated(shape1, Q1), rotated(shape2, R @ Q1)
 
 
-def with_choice(info: dict, name: str, objectives: dict) -> dict:
-    """The alignment record after a contest: the winner as the choice, and every objective weighed."""
+def with_choice(info: dict, name: str, objectives: dict, diagnostics: dict | None = None) -> dict:
+    """The alignment record after a contest: the winner as the choice, and every objective and map
+    diagnostic weighed."""
     return {**info, "align_choice": name, "align_rotation": info["align_candidates"][name]["rotation"],
-            "align_contest_objectives": objectives}
+            "align_contest_objectives": objectives, **({"align_contest_diagnostics": diagnostics} if diagnostics else {})}
+
+
+def contest_winner(pick: str, objectives: dict, diagnostics: dict) -> str:
+    """The hypothesis a contest keeps under `pick` (CONTEST_PICKS); no ground truth is involved."""
+    if pick == "objective":
+        return min(objectives, key=objectives.get)
+    if pick == "orientation":
+        return max(diagnostics, key=lambda name: diagnostics[name]["orientation"])
+    if pick == "distortion":
+        return min(diagnostics, key=lambda name: diagnostics[name]["distortion"])
+    raise ValueError(f"unknown contest_pick {pick!r}; choose from {', '.join(CONTEST_PICKS)}")

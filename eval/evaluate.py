@@ -13,7 +13,7 @@ import numpy as np
 
 from . import datasets as ds
 from . import store
-from .align import DEFAULT_POSE_CONTEST, align_source, pose_shapes, with_choice
+from .align import CONTEST_PICK_BEFORE, DEFAULT_POSE_CONTEST, align_source, contest_winner, pose_shapes, with_choice
 from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
 from .matchers import MatchContext, load_plugins, run_matcher, warm_up
@@ -54,28 +54,32 @@ def seed_everything(seed: int) -> None:
         pass
 
 
-def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict, ctx: MatchContext) -> tuple[dict, dict]:
-    """The matcher's output and the alignment record. Where the alignment left a contest between pose
-    hypotheses (`align_contest`) and the matcher reports an objective of its own (`info.objective`,
-    lower is better; SNK's loss), the matcher also runs from the other hypotheses, each with its own
-    scratch folder, and the lowest objective wins; no ground truth is involved."""
+def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict,
+                       ctx: MatchContext) -> tuple[dict, dict, dict]:
+    """The matcher's output, the alignment record, and the point maps of the hypotheses a contest did not
+    keep (empty without one). Where the alignment left a contest between pose hypotheses
+    (`align_contest`) and the matcher reports an objective of its own (`info.objective`, lower is
+    better; SNK's loss), the matcher also runs from the other hypotheses, each with its own scratch
+    folder, and `contest_pick` decides: the map with the highest orientation score, the lowest
+    distortion, or the lowest objective. No ground truth is involved."""
     out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, ctx)
     contest = align_info.get("align_contest") or []
     if len(contest) < 2 or "objective" not in out.get("info", {}):
-        return out, align_info
+        return out, align_info, {}
     outs = {align_info["align_choice"]: out}
     for name in contest:
         if name not in outs:
             sub = dataclasses.replace(ctx, scratch=None if ctx.scratch is None else ctx.scratch / f"pose-{name}")
             outs[name] = run_matcher(plan.method, *pose_shapes(s1, s2, align_info, name), plan.cfg, sub)
     objectives = {name: float(o["info"]["objective"]) for name, o in outs.items()}
-    win = min(objectives, key=objectives.get)
-    record = with_choice(align_info, win, objectives)
+    diagnostics = {name: map_diagnostics(o["p2p_21"], s1, s2) for name, o in outs.items()}
+    win = contest_winner(plan.cfg.get("contest_pick", CONTEST_PICK_BEFORE), objectives, diagnostics)
+    record = with_choice(align_info, win, objectives, diagnostics)
     # each hypothesis's loss curve: whether a shorter contest would have picked the same pose
     curves = {name: o["info"]["loss_curve"]["total"] for name, o in outs.items() if "loss_curve" in o["info"]}
     if curves:
         record["align_contest_curves"] = curves
-    return outs[win], record
+    return outs[win], record, {name: np.asarray(o["p2p_21"], dtype=np.int64) for name, o in outs.items() if name != win}
 
 
 def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
@@ -103,7 +107,7 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
                 s1_in, s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
                                                         plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST))
                 align_info["align_s"] = time.perf_counter() - t1
-            out, align_info = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
+            out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}
         # Spectral operators count as preprocessing at the cost they had when computed, cached or not;
@@ -124,6 +128,10 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         err_sym = pair_errors(p2p_21, gt["sym1"], gt["idx2"], src, rows) if "sym1" in gt else None
         row.update(pair_summary(err, err_sym))
         row["diagnostics"] = map_diagnostics(p2p_21, s1, s2)
+        if passed_over:  # scored after the choice, for analysis of the contest rule; the choice never reads it
+            info["align_contest_errors_x100"] = {
+                info["align_choice"]: row["mean_error_x100"],
+                **{name: float(100 * pair_errors(m, gt["idx1"], gt["idx2"], src, rows).mean()) for name, m in passed_over.items()}}
         row.update({"status": "ok", "error": None, "n1": s1.n, "n2": s2.n,
                     "timings": {"load_s": load_s, "preprocess_s": spectral_s + extra_pre,
                                 "match_s": match_wall - extra_pre, "total_s": spectral_s + match_wall,

@@ -11,7 +11,8 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import ALIGN_RULES, ALIGN_WKS, DEFAULT_POSE_CONTEST, WKS_MODES, resolve_prior
+from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, WKS_MODES,
+                    contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
 
 
@@ -67,6 +68,10 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
         cfg.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
+        if contests_possible(cfg["align_prior"], cfg["pose_contest"]):
+            cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
+        if cfg.get("contest_pick", DEFAULT_CONTEST_PICK) not in CONTEST_PICKS:
+            raise ValueError(f"unknown contest_pick {cfg['contest_pick']!r}; choose from {', '.join(CONTEST_PICKS)}")
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")

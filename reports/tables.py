@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from eval import store
-from eval.align import DEFAULT_POSE_CONTEST, resolve_prior
+from eval.align import CONTEST_PICK_BEFORE, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, contests_possible, resolve_prior
 from eval.matchers import available, get_matcher
 from eval.metrics import summarise_run
 from protocols import ABLATIONS_QUOTED, LATER, PUBLISHED, all_protocols, get_protocol
@@ -22,7 +22,9 @@ def run_label(spec: dict) -> str:
     """The method name, plus the options that differ from its defaults (and a non-default solver).
 
     An `align_prior` the harness resolved from the default (`protocol`: upright or none, by dataset), and
-    the default `pose_contest`, are not choices and are not shown: `snk` on FAUST_r is labelled `snk`.
+    the default `pose_contest` and `contest_pick`, are not choices and are not shown: `snk` on FAUST_r is
+    labelled `snk`. A zero-shot run from before `contest_pick`, on data where a contest can start, settled
+    its contests by the objective and is labelled so.
     """
     if spec["method"] == "imported":  # maps made elsewhere: the name they were scored under
         return f"{spec['config'].get('name') or 'maps'} (imported)"
@@ -38,6 +40,9 @@ def run_label(spec: dict) -> str:
         except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
             pass
         defaults.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
+        if contests_possible(config.get("align_prior", "none"), config.get("pose_contest", DEFAULT_POSE_CONTEST)):
+            defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
+            config.setdefault("contest_pick", CONTEST_PICK_BEFORE)
     diff = [f"{k}={v}" for k, v in sorted(config.items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":

@@ -181,12 +181,97 @@ def _contest_checks(calls):
             "align_candidates": {"none": {"rotation": np.eye(3).tolist()}, "fit": {"rotation": turn.T.tolist()}}}
     s1u = rotated(s1, np.eye(3))
     plan = SimpleNamespace(method="test-contest-nn", cfg={"tag": "with-objective"})
-    out, record = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
+    out, record, passed_over = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
     assert record["align_choice"] == "fit" and calls == ["with-objective", "with-objective"]
+    assert list(passed_over) == ["none"] and len(passed_over["none"]) == len(verts)
     objectives = record["align_contest_objectives"]
     assert objectives["fit"] < 1e-9 and objectives["none"] > 0.02  # measured 0.043 on the unit-area blob
     assert {k: v[-1] for k, v in record["align_contest_curves"].items()} == objectives  # each hypothesis's own curve
     assert np.array_equal(out["p2p_21"], np.arange(len(verts)))  # the half-turn undone: the identity map
     plan.cfg = {"tag": "no-objective"}
-    out, record = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
-    assert record is info and calls[2:] == ["no-objective"]
+    out, record, passed_over = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
+    assert record is info and calls[2:] == ["no-objective"] and passed_over == {}
+
+
+def test_the_orientation_pick_keeps_a_direct_map_over_a_mirrored_one_of_lower_objective():
+    """A matcher whose objective prefers its mirrored map from the stored pose: `contest_pick=objective`
+    keeps that map, the default (`orientation`) the direct one from the fitted pose; both record every
+    hypothesis's diagnostics."""
+    import trimesh
+    from scipy.spatial import cKDTree
+    from types import SimpleNamespace
+
+    from eval.align import DEFAULT_CONTEST_PICK, rotated
+    from eval.evaluate import match_with_contest
+    from eval.matchers import MATCHERS, MatchContext, register
+    from eval.shapes import Shape
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    verts, faces = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    mirror = cKDTree(verts).query(verts * [-1.0, 1.0, 1.0])[1]  # the icosphere is symmetric about x = 0
+    assert np.abs(verts[mirror] - verts * [-1.0, 1.0, 1.0]).max() < 1e-9
+    s1 = rotated(Shape("a", verts, faces), np.eye(3))
+    c, s = np.cos(0.6), np.sin(0.6)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # not a symmetry of the icosphere
+    s2 = rotated(Shape("b", verts, faces), turn)
+
+    def match(shape1, shape2, cfg):
+        dist, p2p_21 = cKDTree(shape1.verts).query(shape2.verts)
+        if dist.max() < 1e-9:  # from the fitted pose: the direct map
+            return {"p2p_21": p2p_21, "info": {"objective": 1.0}}
+        return {"p2p_21": mirror, "info": {"objective": 0.5}}  # from the stored pose: mirrored, "better" objective
+
+    register("test-contest-mirror", {"contest_pick": ""}, "a test matcher")(match)
+    info = {"align_choice": "none", "align_contest": ["none", "fit"],
+            "align_candidates": {"none": {"rotation": np.eye(3).tolist()}, "fit": {"rotation": turn.T.tolist()}}}
+    try:
+        picked = {}
+        for pick in ("objective", DEFAULT_CONTEST_PICK):
+            plan = SimpleNamespace(method="test-contest-mirror", cfg={"contest_pick": pick})
+            out, record, passed_over = match_with_contest(plan, s1, s2, s1, s2, info, MatchContext())
+            picked[pick] = record["align_choice"]
+            diag = record["align_contest_diagnostics"]
+            assert diag["fit"]["orientation"] > 0.95 and diag["none"]["orientation"] < 0.05
+            assert set(passed_over) == {"none", "fit"} - {picked[pick]}
+        assert picked == {"objective": "none", "orientation": "fit"}
+    finally:
+        MATCHERS.pop("test-contest-mirror")
+
+
+@pytest.mark.data
+def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(data_root, tmp_path):
+    """FAUST_r training pair 054/058 is stored 96 degrees from the oracle pose and its rigid fit 3 degrees
+    from it, so the default rule contests them. Run end to end with a nearest-neighbour matcher that
+    reports an objective: the row keeps the hypothesis whose map is best oriented, and records each
+    hypothesis's objective, diagnostics and (scored after the choice) error."""
+    from scipy.spatial import cKDTree
+
+    from eval import store
+    from eval.matchers import MATCHERS, register
+    from eval.runner import execute, plan_run
+
+    def match(shape1, shape2, cfg):
+        dist, p2p_21 = cKDTree(shape1.verts_unit).query(shape2.verts_unit)
+        return {"p2p_21": p2p_21, "info": {"objective": float(dist.mean())}}
+
+    register("test-contest-xyz", {"align": "auto"}, "a test matcher")(match)
+    try:
+        rows = {}
+        for pick in ("orientation", "objective"):
+            plan = plan_run("faust", "test-contest-xyz", {"contest_pick": pick}, pair="tr_reg_054,tr_reg_058",
+                            split="train", out=tmp_path, data_root=str(data_root))
+            execute(plan, progress=False)
+            rows[pick] = store.load_rows(plan.rdir)[0]
+    finally:
+        MATCHERS.pop("test-contest-xyz")
+    for pick, row in rows.items():
+        info = row["info"]
+        assert row["status"] == "ok" and info["align_contest"] == ["none", "fit"] and row["config"]["contest_pick"] == pick
+        diag, errors = info["align_contest_diagnostics"], info["align_contest_errors_x100"]
+        assert set(diag) == set(errors) == {"none", "fit"}
+        assert errors[info["align_choice"]] == row["mean_error_x100"]
+        assert row["diagnostics"]["orientation"] == pytest.approx(diag[info["align_choice"]]["orientation"])
+        assert errors["none"] > 2 * errors["fit"]  # the stored pose is the wrong one here
+    assert rows["orientation"]["info"]["align_choice"] == max(diag, key=lambda k: diag[k]["orientation"])
+    objectives = rows["objective"]["info"]["align_contest_objectives"]
+    assert rows["objective"]["info"]["align_choice"] == min(objectives, key=objectives.get)
