@@ -9,8 +9,10 @@ Per pair: the mean error x100 of each seed, their standard deviation, and the er
 objective is kept, no ground truth). That choice is computed here from the rows, exactly: a restart
 of seed s is the fit of a run with seed s, and a pose contest compares each hypothesis's best of the
 restarts, so the kept fit is the one of lowest objective over every seed and hypothesis, which is the
-chosen hypothesis of the seed whose row has the lowest objective. Rows must be from one thread a fit
-(the default), where a seed gives the same fit every time.
+chosen hypothesis of the seed whose row has the lowest objective. On a contested pair that holds only
+for rows with `contest_pick=objective`; under the default orientation pick the read-off is exact on
+pairs without a contest. Rows must be from one thread a fit (the default), where a seed gives the
+same fit every time.
 
 `--pick distortion` / `--pick orientation` read off what a choice by a ground-truth-free diagnostic of
 each seed's map would keep instead (exact where no pose contest ran: there a row's map is the chosen

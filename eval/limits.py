@@ -32,7 +32,11 @@ class PeakRSS:
 
     The interruption is a signal to the main thread, so it lands between Python operations (a long
     call into compiled code finishes first); elsewhere than the main thread the limits are not applied.
+    Past the time limit the signal repeats every REPEAT_S seconds until the block ends, so that an
+    interruption swallowed on the way (a finaliser, a library's callback) is raised again.
     """
+
+    REPEAT_S = 0.05
 
     def __init__(self, timeout_s: float | None = None, max_mb: float | None = None):
         self.timeout_s, self.max_mb = timeout_s, max_mb
@@ -45,7 +49,7 @@ class PeakRSS:
             self._old = signal.signal(signal.SIGUSR1, self._interrupt)
             self._old_alarm = signal.signal(signal.SIGALRM, self._on_alarm)
             if self.timeout_s:
-                signal.setitimer(signal.ITIMER_REAL, self.timeout_s)
+                signal.setitimer(signal.ITIMER_REAL, self.timeout_s, self.REPEAT_S)
         self._main = threading.main_thread().ident
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
@@ -68,10 +72,13 @@ class PeakRSS:
                 signal.pthread_kill(self._main, signal.SIGUSR1)
 
     def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        if self._armed:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGUSR1, self._old)
-            signal.signal(signal.SIGALRM, self._old_alarm)
-        self.peak = max(self.peak, rss_mb())
+        try:  # an interruption may still land here; the handlers are restored whatever happens
+            if self._armed:
+                signal.setitimer(signal.ITIMER_REAL, 0)  # first: no repeat may land after the block
+            self._stop.set()
+            self._thread.join()
+        finally:
+            if self._armed:
+                signal.signal(signal.SIGUSR1, self._old)
+                signal.signal(signal.SIGALRM, self._old_alarm)
+            self.peak = max(self.peak, rss_mb())

@@ -259,3 +259,28 @@ def test_zoomout_reads_the_stored_wks_map_and_counts_its_seconds(tmp_path, monke
     assert fresh_row["mean_error_x100"] == zo_row["mean_error_x100"]
     row("wks", "other", w_lap=0.2)
     assert len(fits) == 3
+
+
+def test_a_time_limit_interrupt_that_is_swallowed_is_raised_again():
+    """Code that catches the first interruption (a finaliser, a library's callback) does not let the
+    pair run on past its limit: the signal repeats until the block ends, and is gone after it."""
+    import time
+
+    import pytest
+
+    from eval.limits import PairLimitExceeded, PeakRSS
+
+    swallowed, t0 = 0, time.perf_counter()
+    with pytest.raises(PairLimitExceeded):
+        with PeakRSS(timeout_s=0.02):
+            while time.perf_counter() - t0 < 2.0:
+                try:
+                    time.sleep(0.001)
+                except PairLimitExceeded:
+                    if swallowed:
+                        raise
+                    swallowed += 1
+    assert swallowed == 1 and time.perf_counter() - t0 < 1.0
+    with PeakRSS(timeout_s=0.02):
+        pass
+    time.sleep(0.2)  # no alarm lands after a block that ended in time
