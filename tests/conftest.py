@@ -71,6 +71,20 @@ def default_results(default_job, tmp_path) -> Path:
     return Path(shutil.copytree(default_job[0], tmp_path / "res"))
 
 
+@pytest.fixture
+def bench_script():
+    """A loader of the scripts in bench/ as modules, to test their functions: bench_script("pose_gap")."""
+    import importlib.util
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "bench" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load
+
+
 def write_off(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
     from eval.io import write_off as _w
 

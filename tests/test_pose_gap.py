@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -12,20 +9,11 @@ from eval import store
 from eval.runner import execute, plan_run
 from reports.tables import run_label
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "pose_gap.py"
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("pose_gap", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_gap_split_by_the_chosen_pose():
+def test_gap_split_by_the_chosen_pose(bench_script):
     pairs = [{"zs": 2.0, "oracle": 1.0, "angle": 5.0}, {"zs": 1.0, "oracle": 3.0, "angle": 29.0},
              {"zs": 50.0, "oracle": 2.0, "angle": 95.0}, {"zs": 3.0, "oracle": 3.0, "angle": 170.0}]
-    s = _script().split_gap(pairs, near=30)
+    s = bench_script("pose_gap").split_gap(pairs, near=30)
     assert s["pairs"] == 4 and s["zero_shot"] == pytest.approx(14.0) and s["oracle"] == pytest.approx(2.25)
     assert s["near"]["pairs"] == 2 and s["far"]["pairs"] == 2
     assert s["near"]["gap_share"] == pytest.approx(-0.25) and s["far"]["gap_share"] == pytest.approx(12.0)
@@ -33,7 +21,7 @@ def test_gap_split_by_the_chosen_pose():
     assert s["far"]["zero_shot"] == pytest.approx(26.5) and s["near"]["oracle"] == pytest.approx(2.0)
 
 
-def test_angles_of_a_real_zero_shot_row_against_the_oracle(tmp_path, capsys):
+def test_angles_of_a_real_zero_shot_row_against_the_oracle(tmp_path, capsys, bench_script):
     from eval.align import rotation_angle
 
     sets = {"iterations": 4, "zoomout_final": 30}
@@ -42,7 +30,7 @@ def test_angles_of_a_real_zero_shot_row_against_the_oracle(tmp_path, capsys):
         plan = plan_run("synthetic", "snk", {**sets, "align": align}, pair="blob_00,blob_02", out=tmp_path)
         execute(plan, progress=False)
         runs[align] = (run_label(store.read_run(plan.rdir).spec), store.load_rows(plan.rdir)[0])
-    pose_gap = _script()
+    pose_gap = bench_script("pose_gap")
     records = pose_gap.measured_pairs(tmp_path, tmp_path, "synthetic", runs["auto"][0], runs["oracle"][0])
     assert len(records) == 1
     rec, zs_row, oracle_row = records[0], runs["auto"][1], runs["oracle"][1]

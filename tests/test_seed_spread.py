@@ -3,25 +3,13 @@ the row a real `--set restarts=N` run stores."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
 from eval import store
 from eval.runner import execute, plan_run
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "seed_spread.py"
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("seed_spread", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_restarts_read_off_seed_runs_equal_a_restarts_run(tmp_path, capsys):
+def test_restarts_read_off_seed_runs_equal_a_restarts_run(tmp_path, capsys, bench_script):
     sets = {"iterations": 6, "coarse_verts": 300, "zoomout_final": 30}  # no final ZoomOut: the seeds' maps differ
     for seed in (0, 1):
         execute(plan_run("synthetic", "snk", {**sets, "seed": seed}, pair="blob_00,blob_02", out=tmp_path), progress=False)
@@ -29,7 +17,7 @@ def test_restarts_read_off_seed_runs_equal_a_restarts_run(tmp_path, capsys):
     execute(plan, progress=False)
     restarted = store.load_rows(plan.rdir)[0]
 
-    seed_spread = _script()
+    seed_spread = bench_script("seed_spread")
     found = seed_spread.groups(tmp_path, "synthetic", "snk", "test")
     assert len(found) == 1
     by_seed = {s: rows["blob_00__blob_02"] for s, rows in next(iter(found.values())).items()}
