@@ -11,7 +11,9 @@ finished, the angle between the rotation the zero-shot pipeline chose and the or
 `--near` degrees) or "far"; the candidate closest to the oracle tells whether a right pose was among
 the hypotheses. Prints both means, their gap, how much of the gap each group carries
 (its summed differences over all pairs), and the pairs where one row is worse than the other by more
-than `--worse`, with the zero-shot choice, its angle and its flip-aware error.
+than `--worse`, with the zero-shot choice, its angle and its flip-aware error. Where the zero-shot rows
+store each contested hypothesis's error (from 954cc46), also the run's mean under every `contest_pick`,
+read off exactly.
 """
 
 from __future__ import annotations
@@ -46,6 +48,30 @@ def split_gap(pairs: list[dict], near: float) -> dict:
     return out
 
 
+def contest_readoff(rows: list[dict]) -> dict[str, dict]:
+    """From a run's rows, what each `contest_pick` (and the better fit, by the truth) would give: the run's
+    mean with each contested pair at that pick's hypothesis, and on how many contests it picked the
+    better fit. Exact: contested rows store every hypothesis's objective, diagnostics and error."""
+    from eval.align import CONTEST_PICKS, contest_winner
+
+    contested = [r for r in rows if r["info"].get("align_contest_errors_x100")]
+    out = {}
+    for pick in (*CONTEST_PICKS, "the better fit"):
+        total, better = 0.0, 0
+        for r in rows:
+            info = r["info"]
+            errors = info.get("align_contest_errors_x100")
+            if not errors:
+                total += r["mean_error_x100"]
+                continue
+            name = (min(errors, key=errors.get) if pick == "the better fit" else
+                    contest_winner(pick, info["align_contest_objectives"], info["align_contest_diagnostics"]))
+            total += errors[name]
+            better += errors[name] == min(errors.values())
+        out[pick] = {"mean": total / len(rows), "better": better, "contests": len(contested)}
+    return out
+
+
 def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: str, oracle_label: str) -> list[dict]:
     """One record per pair both runs finished: errors, the zero-shot choice, its angle from the oracle."""
     from eval import datasets as ds
@@ -67,6 +93,7 @@ def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: 
         raise SystemExit(f"{zs.rdir}: a shipped run holds no pose candidates; point --results at the run's results folder")
     by_id = {p.id: p for p in ds.all_pairs(entry, root, zs.spec.get("split", "test"))[0]}
     oracle_err = {r["pair_id"]: r["mean_error_x100"] for r in oracle.ok}
+    readoff = contest_readoff(zs.ok)
     records = []
     for row in sorted(zs.ok, key=lambda r: r["pair_id"]):
         if row["pair_id"] not in oracle_err:
@@ -82,10 +109,10 @@ def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: 
                         "contest": list(row["info"].get("align_contest") or []),
                         "angles": angles, "angle": angles[row["info"]["align_choice"]], "closest": closest,
                         "closest_angle": angles[closest]})
-    return records
+    return records, readoff
 
 
-def report(records: list[dict], near: float, worse: float) -> None:
+def report(records: list[dict], near: float, worse: float, readoff: dict | None = None) -> None:
     s = split_gap(records, near)
     print(f"{s['pairs']} pairs: zero-shot {s['zero_shot']:.2f}, oracle {s['oracle']:.2f}, gap {s['gap']:+.2f} "
           f"({100 * s['gap'] / s['oracle']:+.0f} % of the oracle mean)")
@@ -95,6 +122,11 @@ def report(records: list[dict], near: float, worse: float) -> None:
               f"share of the gap {g['gap_share']:+.2f}")
     print(f"  pose contests run: {sum(bool(r['contest']) for r in records)}; far pairs with a candidate within "
           f"{near:g} degrees: {sum(r['angle'] > near >= r['closest_angle'] for r in records)}")
+    contests = next(iter(readoff.values()))["contests"] if readoff else 0
+    if contests:
+        print(f"  the zero-shot run's mean under each contest pick, read off its {contests} contested rows:")
+        for pick, r in readoff.items():
+            print(f"    {pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
     for title, keep in ((f"zero-shot worse by more than {worse:g}", lambda r: r["zs"] - r["oracle"] > worse),
                         (f"oracle worse by more than {worse:g}", lambda r: r["oracle"] - r["zs"] > worse)):
         rows = [r for r in records if keep(r)]
@@ -117,8 +149,9 @@ def main() -> None:
     ap.add_argument("--near", type=float, default=30.0)
     ap.add_argument("--worse", type=float, default=5.0)
     args = ap.parse_args()
-    records = measured_pairs(args.results, args.oracle_results or args.results, args.dataset, args.zero_shot, args.oracle)
-    report(records, args.near, args.worse)
+    records, readoff = measured_pairs(args.results, args.oracle_results or args.results, args.dataset, args.zero_shot,
+                                      args.oracle)
+    report(records, args.near, args.worse, readoff)
 
 
 if __name__ == "__main__":

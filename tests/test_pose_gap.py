@@ -31,7 +31,8 @@ def test_angles_of_a_real_zero_shot_row_against_the_oracle(tmp_path, capsys, ben
         execute(plan, progress=False)
         runs[align] = (run_label(store.read_run(plan.rdir).spec), store.load_rows(plan.rdir)[0])
     pose_gap = bench_script("pose_gap")
-    records = pose_gap.measured_pairs(tmp_path, tmp_path, "synthetic", runs["auto"][0], runs["oracle"][0])
+    records, readoff = pose_gap.measured_pairs(tmp_path, tmp_path, "synthetic", runs["auto"][0], runs["oracle"][0])
+    assert readoff["objective"]["contests"] == 0 and readoff["orientation"]["mean"] == pytest.approx(runs["auto"][1]["mean_error_x100"])
     assert len(records) == 1
     rec, zs_row, oracle_row = records[0], runs["auto"][1], runs["oracle"][1]
     assert rec["zs"] == zs_row["mean_error_x100"] and rec["oracle"] == oracle_row["mean_error_x100"]
@@ -44,5 +45,24 @@ def test_angles_of_a_real_zero_shot_row_against_the_oracle(tmp_path, capsys, ben
     assert rec["angles"] == pytest.approx(angles, abs=1e-6)  # the oracle recomputed from the data is the run's
     assert rec["angle"] == pytest.approx(angles[rec["choice"]], abs=1e-6)
     assert rec["closest_angle"] == pytest.approx(min(angles.values()), abs=1e-6)
-    pose_gap.report(records, near=30, worse=0)
+    pose_gap.report(records, near=30, worse=0, readoff=readoff)
     assert "1 pairs: zero-shot" in capsys.readouterr().out
+
+
+def test_contest_picks_read_off_stored_rows(bench_script):
+    """Two contested rows and one plain row: each pick's mean takes that pick's hypothesis's error."""
+    def contested(errors, objectives, orientation, distortion, choice):
+        diag = {k: {"orientation": orientation[k], "distortion": distortion[k]} for k in errors}
+        return {"mean_error_x100": errors[choice], "info": {"align_choice": choice, "align_contest_errors_x100": errors,
+                                                            "align_contest_objectives": objectives,
+                                                            "align_contest_diagnostics": diag}}
+    rows = [contested({"none": 50.0, "fit": 2.0}, {"none": 1.0, "fit": 2.0}, {"none": 0.8, "fit": 0.9},
+                      {"none": 0.03, "fit": 0.04}, "fit"),
+            contested({"none": 3.0, "fit": 30.0}, {"none": 2.0, "fit": 1.0}, {"none": 0.95, "fit": 0.7},
+                      {"none": 0.05, "fit": 0.04}, "none"),
+            {"mean_error_x100": 4.0, "info": {}}]
+    r = bench_script("pose_gap").contest_readoff(rows)
+    assert r["orientation"]["mean"] == pytest.approx((2 + 3 + 4) / 3) and r["orientation"]["better"] == 2
+    assert r["objective"]["mean"] == pytest.approx((50 + 30 + 4) / 3) and r["objective"]["better"] == 0
+    assert r["distortion"]["mean"] == pytest.approx((50 + 30 + 4) / 3)
+    assert r["the better fit"]["mean"] == pytest.approx(3.0) and r["the better fit"]["contests"] == 2
