@@ -10,9 +10,10 @@ Named pairs are fitted from `--hypotheses` (default the stored pose `none` and t
 With `--dataset D --pairs N`, a spread sample of N training pairs is aligned as `snk`'s defaults do
 and only the pairs the default rule sends to a contest are fitted, from the hypotheses of that
 contest: how often the default contest errs on the data it runs on. `--out` keeps one JSON line per
-fit and is read back, so a stopped run resumes. The last lines say, per criterion (lowest loss,
-lowest distortion, highest orientation, lowest rigid score), on how many pairs it picked the fit of
-lower error and the mean error of its picks, beside the better fit of each pair. Each fit takes the
+fit and is read back, so a stopped run resumes. The last lines say, per criterion (each
+`contest_pick`: orientation, distortion, objective = lowest loss; and the lowest rigid score), on how many pairs it picked the fit of
+lower error and the mean error of its picks, beside the better fit of each pair; the three
+`contest_pick` rules are applied by the harness's own `eval.align.contest_winner`. Each fit takes the
 time of one `snk` pair.
 """
 
@@ -24,10 +25,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-CRITERIA = {"loss (the default)": lambda r: r["best_loss"], "distortion": lambda r: r["distortion"],
-            "orientation": lambda r: -r["orientation"], "rigid score": lambda r: r["score"]}
-
 
 def contested_pairs(dataset: str, n: int) -> list[tuple[str, str, list[str]]]:
     """(dataset, pair id, contest) for the pairs of a spread training sample that `snk`'s default pose
@@ -89,12 +86,19 @@ def summary(recs: list[dict]) -> None:
     if not contests:
         print("no pair has two fits")
         return
+    from eval.align import CONTEST_PICKS, contest_winner
+
     best = [min(f["error"] for f in fits) for fits in contests]
     print(f"\n{len(contests)} pairs; the better fit of each: mean error {np.mean(best):.2f}")
-    for name, key in CRITERIA.items():
-        picks = [min(fits, key=key)["error"] for fits in contests]
+    for name in (*CONTEST_PICKS, "rigid score"):  # each `contest_pick` exactly as the harness applies it
+        picks = []
+        for fits in contests:
+            by_hyp = {f["hyp"]: f for f in fits}
+            hyp = (min(by_hyp, key=lambda h: by_hyp[h]["score"]) if name == "rigid score" else
+                   contest_winner(name, {h: f["best_loss"] for h, f in by_hyp.items()}, by_hyp))
+            picks.append(by_hyp[hyp]["error"])
         agree = sum(p == b for p, b in zip(picks, best))
-        print(f"  {name:<20} picked the better fit on {agree} of {len(contests)} pairs, mean error {np.mean(picks):.2f}")
+        print(f"  {name:<12} picked the better fit on {agree} of {len(contests)} pairs, mean error {np.mean(picks):.2f}")
 
 
 def main() -> None:

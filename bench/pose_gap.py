@@ -72,8 +72,10 @@ def contest_readoff(rows: list[dict]) -> dict[str, dict]:
     return out
 
 
-def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: str, oracle_label: str) -> list[dict]:
-    """One record per pair both runs finished: errors, the zero-shot choice, its angle from the oracle."""
+def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: str,
+                   oracle_label: str) -> tuple[list[dict], dict]:
+    """One record per pair both runs finished (errors, the zero-shot choice, its angle from the oracle),
+    and the zero-shot run's `contest_readoff`."""
     from eval import datasets as ds
     from eval import store
     from eval.align import rigid_rotation

@@ -127,7 +127,9 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         err = pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows)
         err_sym = pair_errors(p2p_21, gt["sym1"], gt["idx2"], src, rows) if "sym1" in gt else None
         row.update(pair_summary(err, err_sym))
-        row["diagnostics"] = map_diagnostics(p2p_21, s1, s2)
+        # a contest has already checked the winner's map
+        row["diagnostics"] = (align_info.get("align_contest_diagnostics", {}).get(info.get("align_choice"))
+                              or map_diagnostics(p2p_21, s1, s2))
         if passed_over:  # scored after the choice, for analysis of the contest rule; the choice never reads it
             info["align_contest_errors_x100"] = {
                 info["align_choice"]: row["mean_error_x100"],
