@@ -11,7 +11,8 @@ finished, the angle between the rotation the zero-shot pipeline chose and the or
 `--near` degrees) or "far"; the candidate closest to the oracle tells whether a right pose was among
 the hypotheses. Prints both means, their gap, how much of the gap each group carries
 (its summed differences over all pairs), and the pairs where one row is worse than the other by more
-than `--worse`, with the zero-shot choice, its angle and its flip-aware error. Where the zero-shot rows
+than `--worse`, with the zero-shot choice, its angle and its flip-aware error, and the shapes that
+recur in the pairs where the zero-shot row is worse. Where the zero-shot rows
 store each contested hypothesis's error (from 954cc46), also the run's mean under every `contest_pick`,
 read off exactly.
 """
@@ -19,6 +20,7 @@ read off exactly.
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +48,13 @@ def split_gap(pairs: list[dict], near: float) -> dict:
                      "oracle": float(np.mean([p["oracle"] for p in members])) if members else float("nan"),
                      "gap_share": float(sum(p["zs"] - p["oracle"] for p in members) / n)}
     return out
+
+
+def recurring_shapes(pair_ids: list[str], top: int = 5) -> list[tuple[str, int]]:
+    """The shapes that occur most often in these pairs (ids `a__b`), with how many pairs hold each: a
+    gap carried by one or two shapes points at them rather than at the pose rule."""
+    counts = Counter(name for pid in pair_ids for name in pid.split("__"))
+    return [(name, n) for name, n in counts.most_common(top) if n > 1]
 
 
 def contest_readoff(rows: list[dict]) -> dict[str, dict]:
@@ -139,6 +148,9 @@ def report(records: list[dict], near: float, worse: float, readoff: dict | None 
             print(f"  {r['pair']:<30} zero-shot {r['zs']:6.2f}{flip}, oracle {r['oracle']:6.2f}; chose {r['choice']} "
                   f"{r['angle']:.0f} degrees from the oracle{contest}, closest candidate {r['closest']} "
                   f"{r['closest_angle']:.0f}")
+        shapes = recurring_shapes([r["pair"] for r in rows])
+        if shapes:
+            print("  shapes in several of them: " + ", ".join(f"{name} ({n})" for name, n in shapes))
 
 
 def main() -> None:

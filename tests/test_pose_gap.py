@@ -66,3 +66,8 @@ def test_contest_picks_read_off_stored_rows(bench_script):
     assert r["objective"]["mean"] == pytest.approx((50 + 30 + 4) / 3) and r["objective"]["better"] == 0
     assert r["distortion"]["mean"] == pytest.approx((50 + 30 + 4) / 3)
     assert r["the better fit"]["mean"] == pytest.approx(3.0) and r["the better fit"]["contests"] == 2
+
+
+def test_recurring_shapes_of_the_worse_pairs(bench_script):
+    ids = ["mesh054__mesh059", "mesh059__mesh067", "mesh052__mesh059", "mesh054__mesh060", "mesh061__mesh062"]
+    assert bench_script("pose_gap").recurring_shapes(ids) == [("mesh059", 3), ("mesh054", 2)]
