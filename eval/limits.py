@@ -45,16 +45,20 @@ class PeakRSS:
     def __enter__(self):
         self.start = self.peak = rss_mb()
         self._armed = threading.current_thread() is threading.main_thread() and (self.timeout_s or self.max_mb)
-        if self._armed:
-            self._old = signal.signal(signal.SIGUSR1, self._interrupt)
-            self._old_alarm = signal.signal(signal.SIGALRM, self._on_alarm)
-            if self.timeout_s:
-                signal.setitimer(signal.ITIMER_REAL, self.timeout_s, self.REPEAT_S)
         self._main = threading.main_thread().ident
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True)
-        self._thread.start()
-        return self
+        if self._armed:
+            self._old = signal.signal(signal.SIGUSR1, self._interrupt)
+            self._old_alarm = signal.signal(signal.SIGALRM, self._on_alarm)
+        try:  # a limit passed before the block starts raises here, where no __exit__ would disarm it
+            self._thread.start()
+            if self._armed and self.timeout_s:
+                signal.setitimer(signal.ITIMER_REAL, self.timeout_s, self.REPEAT_S)
+            return self
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
 
     def _on_alarm(self, *_):
         self.reason = f"exceeded the time limit of {self.timeout_s:g} s per pair (--timeout-per-pair)"
@@ -76,7 +80,8 @@ class PeakRSS:
             if self._armed:
                 signal.setitimer(signal.ITIMER_REAL, 0)  # first: no repeat may land after the block
             self._stop.set()
-            self._thread.join()
+            if self._thread.is_alive():
+                self._thread.join()
         finally:
             if self._armed:
                 signal.signal(signal.SIGUSR1, self._old)

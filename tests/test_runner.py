@@ -7,6 +7,7 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from eval import store
@@ -284,3 +285,37 @@ def test_a_time_limit_interrupt_that_is_swallowed_is_raised_again():
     with PeakRSS(timeout_s=0.02):
         pass
     time.sleep(0.2)  # no alarm lands after a block that ended in time
+
+
+
+@pytest.mark.parametrize("slow", ["poller start", "arming"])
+def test_a_time_limit_that_passes_while_the_block_starts_leaves_no_alarm(monkeypatch, slow):
+    """On a loaded machine a 10 ms limit can pass inside `__enter__` (while the memory poller starts, or
+    right after the timer is armed), where no `__exit__` runs: the repeating alarm must still be
+    disarmed and the handlers restored, or it keeps interrupting whatever the process does next (it
+    once killed a test worker)."""
+    import signal
+    import threading
+    import time
+
+    from eval import limits
+
+    if slow == "poller start":
+        start = threading.Thread.start
+        monkeypatch.setattr(threading.Thread, "start", lambda self: (start(self), time.sleep(0.1)))
+    else:
+        arm = signal.setitimer
+
+        def slow_arm(which, seconds, interval=0.0):
+            arm(which, seconds, interval)
+            if seconds:
+                time.sleep(0.1)  # the limit passes before __enter__ returns
+        monkeypatch.setattr(limits.signal, "setitimer", slow_arm)
+    before = signal.getsignal(signal.SIGALRM)
+    with pytest.raises(limits.PairLimitExceeded):
+        with limits.PeakRSS(timeout_s=0.01):
+            time.sleep(0.5)
+    monkeypatch.undo()
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    assert signal.getsignal(signal.SIGALRM) is before
+    time.sleep(0.2)  # no alarm lands afterwards
