@@ -213,7 +213,7 @@ def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
     from eval import cache, shapes
 
     slow = shapes.laplacian_eigen
-    monkeypatch.setattr(shapes, "laplacian_eigen", lambda *a, **k: (time.sleep(3.0), slow(*a, **k))[1])
+    monkeypatch.setattr(shapes, "laplacian_eigen", lambda *a, **k: (time.sleep(5.0), slow(*a, **k))[1])
     monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
     totals = {}
     for name in ("cold", "warm"):
@@ -221,9 +221,9 @@ def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
         plan = plan_run("synthetic", "wks", pairs=1, out=tmp_path / name)
         execute(plan, progress=False)
         row = next(iter(store.load_rows(plan.rdir)))
-        assert row["timings"]["preprocess_s"] > 6.0  # two shapes, three seconds each, cached or not
+        assert row["timings"]["preprocess_s"] > 10.0  # two shapes, five seconds each, cached or not
         totals[name] = row["timings"]["total_s"]
-    assert abs(totals["cold"] - totals["warm"]) < 2.0, totals  # counted twice, the cold pair is 6 s longer
+    assert abs(totals["cold"] - totals["warm"]) < 4.0, totals  # counted twice: 10 s longer; margin for a loaded machine
 
 
 def test_zoomout_reads_the_stored_wks_map_and_counts_its_seconds(tmp_path, monkeypatch):
@@ -266,8 +266,6 @@ def test_a_time_limit_interrupt_that_is_swallowed_is_raised_again():
     """Code that catches the first interruption (a finaliser, a library's callback) does not let the
     pair run on past its limit: the signal repeats until the block ends, and is gone after it."""
     import time
-
-    import pytest
 
     from eval.limits import PairLimitExceeded, PeakRSS
 
