@@ -7,6 +7,8 @@ Per pair of a spread sample of the training split, FILE.jsonl gets (resumably) e
 angle from the stored pose and from the oracle (Procrustes on the ground truth), its rms score and
 its rotation; the summary re-applies `eval.align.choose_pose` to those scores. A pair sent to the pose contest is
 counted by the hypothesis the rule picked (the contest, an SNK fit from each side, is not run here).
+The last lines name the pairs kept in the stored pose although a fit turned over 30 degrees from it
+scores lower, inside the upright margin.
 """
 
 from __future__ import annotations
@@ -70,6 +72,28 @@ def summary(rows: list[dict], limits: list[float]) -> None:
         print(f"  {name:<14} {offs.mean():6.1f} {int((offs > 30).sum()):4d} {int((offs > 90).sum()):4d} {contests:9d}")
 
 
+def close_calls(rows: list[dict], turned: float = 30.0) -> list[dict]:
+    """Pairs where `facing` keeps the stored pose without a contest although a hypothesis within the facing
+    limit and turned more than `turned` degrees from it scores below it (inside the upright margin): the
+    pairs that a contest on any lower score would add (docs/experiments.md, section 40)."""
+    from eval.align import FACING_LIMIT, choose_pose
+
+    found = []
+    for r in rows:
+        c = r["cands"]
+        scores = {k: v["score"] for k, v in c.items()}
+        angles = {k: v["stored"] for k, v in c.items()}
+        choice, contest = choose_pose(scores, "facing", angles)
+        if choice != "none" or contest:
+            continue
+        allowed = [k for k in scores if k != "none" and angles[k] <= FACING_LIMIT]
+        best = min(allowed, key=scores.get)
+        if scores[best] < scores["none"] and angles[best] > turned:
+            found.append({"pair": r["pair"], "best": best, "ratio": scores[best] / scores["none"],
+                          "stored_off": c["none"]["off"], "best_off": c[best]["off"]})
+    return found
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--dataset", default="faust")
@@ -79,6 +103,11 @@ def main() -> None:
     args = ap.parse_args()
     rows = measure(args.dataset, args.pairs, Path(args.out))
     summary(rows, [float(x) for x in args.limits.split(",")])
+    calls = close_calls(rows)
+    print(f"\nkept without a contest while a fit over 30 degrees away scores lower: {len(calls)} pairs")
+    for k in calls:
+        print(f"  {k['pair']:<28} {k['best']} scores {k['ratio']:.2f} x the stored pose; degrees off the oracle: "
+              f"stored {k['stored_off']:.0f}, {k['best']} {k['best_off']:.0f}")
 
 
 if __name__ == "__main__":

@@ -275,3 +275,17 @@ def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(dat
     assert rows["orientation"]["info"]["align_choice"] == max(diag, key=lambda k: diag[k]["orientation"])
     objectives = rows["objective"]["info"]["align_contest_objectives"]
     assert rows["objective"]["info"]["align_choice"] == min(objectives, key=objectives.get)
+
+
+def test_close_calls_name_the_pairs_a_lower_score_contest_would_add(bench_script):
+    """bench/facing_check.py lists the pairs kept in the stored pose while a fit turned over 30 degrees,
+    within the facing limit, scores lower inside the upright margin (docs/experiments.md, section 40)."""
+    def row(pair, **cands):  # name=(score, degrees from the stored pose)
+        c = {k: {"score": s, "stored": a, "off": a / 2} for k, (s, a) in {"none": (1.0, 0.0), **cands}.items()}
+        return {"pair": pair, "cands": c}
+
+    rows = [row("close", fit=(0.95, 40.0)), row("near", fit=(0.95, 20.0)), row("taken", fit=(0.8, 40.0)),
+            row("higher", fit=(1.02, 40.0)), row("behind", fit=(0.93, 170.0), **{"fit-trimmed": (0.97, 50.0)})]
+    calls = bench_script("facing_check").close_calls(rows)
+    assert [(k["pair"], k["best"]) for k in calls] == [("close", "fit"), ("behind", "fit-trimmed")]
+    assert calls[1]["ratio"] == pytest.approx(0.97) and calls[1]["best_off"] == pytest.approx(25.0)
