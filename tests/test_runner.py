@@ -285,7 +285,6 @@ def test_a_time_limit_interrupt_that_is_swallowed_is_raised_again():
     time.sleep(0.2)  # no alarm lands after a block that ended in time
 
 
-
 @pytest.mark.parametrize("slow", ["poller start", "arming"])
 def test_a_time_limit_that_passes_while_the_block_starts_leaves_no_alarm(monkeypatch, slow):
     """On a loaded machine a 10 ms limit can pass inside `__enter__` (while the memory poller starts, or
