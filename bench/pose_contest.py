@@ -47,7 +47,22 @@ def contested_pairs(dataset: str, n: int) -> list[tuple[str, str, list[str]]]:
     return found
 
 
-def fit_hypothesis(dataset: str, pid: str, hyp: str) -> dict:
+def descriptor_map(s1, s2) -> np.ndarray:
+    """p2p_21 of the mirror-checked `wks` map after ZoomOut, as `align=auto` computes it."""
+    from eval.align import ALIGN_WKS
+    from eval.matchers import resolve_config, run_matcher
+
+    out = run_matcher("wks", s1, s2, resolve_config("wks", ALIGN_WKS))
+    return out.get("arrays", {}).get("p2p_21_refined", out["p2p_21"])
+
+
+def agreement(p2p_a: np.ndarray, p2p_b: np.ndarray, verts1: np.ndarray) -> dict:
+    """Mean and median distance on the target (unit-area vertices) between two maps' images."""
+    d = np.linalg.norm(verts1[p2p_a] - verts1[p2p_b], axis=1)
+    return {"mean": float(d.mean()), "median": float(np.median(d))}
+
+
+def fit_hypothesis(dataset: str, pid: str, hyp: str, maps: Path | None = None) -> dict:
     """SNK fitted from one pose hypothesis of `align=auto`: the fit's record."""
     from eval import datasets as ds
     from eval.align import align_source, resolve_prior, rigid_rotation, rotated, rotation_angle
@@ -72,13 +87,44 @@ def fit_hypothesis(dataset: str, pid: str, hyp: str) -> dict:
     res = fit_copies(s1, s2_posed, cfg)
     p2p_21, _ = output_map(s1, s2_posed, res["c1"], res["c2"], res["fit"]["X3"], res["fit"]["C12"], cfg)
     diag = map_diagnostics(p2p_21, s1, s2_posed)
-    return {"dataset": dataset, "pair": pid, "hyp": hyp, "off": rotation_angle(R.T @ R_oracle),
+    p2p_desc = descriptor_map(s1, s2)
+    if maps is not None:
+        maps.mkdir(parents=True, exist_ok=True)
+        np.save(maps / f"{dataset}__{pid}__{hyp}.npy", p2p_21)
+    return {"agreement": agreement(p2p_21, p2p_desc, s1.verts_unit),
+            "descriptor_error": float(100 * pair_errors(p2p_desc, gt["idx1"], gt["idx2"], src, rows).mean()),"dataset": dataset, "pair": pid, "hyp": hyp, "off": rotation_angle(R.T @ R_oracle),
             "error": float(100 * pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows).mean()),
             "best_loss": float(res["fit"]["info"]["best_loss"]), "score": float(cand["score"]),
             "distortion": diag["distortion"], "orientation": diag["orientation"], "s": time.perf_counter() - t0}
 
 
+CRITERIA = {"rigid score": lambda f: f["score"], "agreement (mean)": lambda f: f["agreement"]["mean"],
+            "agreement (median)": lambda f: f["agreement"]["median"]}  # lowest wins; besides the contest_picks
+
+
+def picked_errors(contests: list[list[dict]], name: str) -> list[float] | None:
+    """The error of the fit each contest keeps under `name` (a `contest_pick`, applied by the harness's own
+    rule, or one of CRITERIA); None where a fit lacks what the criterion reads (recorded before it was)."""
+    from eval.align import contest_winner
+
+    picks = []
+    for fits in contests:
+        by_hyp = {f["hyp"]: f for f in fits}
+        if name in CRITERIA:
+            if any("agreement" not in f for f in fits):
+                return None
+            hyp = min(by_hyp, key=lambda h: CRITERIA[name](by_hyp[h]))
+        else:
+            hyp = contest_winner(name, {h: f["best_loss"] for h, f in by_hyp.items()}, by_hyp)
+        picks.append(by_hyp[hyp]["error"])
+    return picks
+
+
 def summary(recs: list[dict]) -> None:
+    """Per criterion, on how many contests it kept the better fit and the mean error of what it kept: over
+    all pairs, then per dataset where there are several."""
+    from eval.align import CONTEST_PICKS
+
     by_pair: dict[tuple, list[dict]] = {}
     for r in recs:
         by_pair.setdefault((r["dataset"], r["pair"]), []).append(r)
@@ -86,19 +132,19 @@ def summary(recs: list[dict]) -> None:
     if not contests:
         print("no pair has two fits")
         return
-    from eval.align import CONTEST_PICKS, contest_winner
-
-    best = [min(f["error"] for f in fits) for fits in contests]
-    print(f"\n{len(contests)} pairs; the better fit of each: mean error {np.mean(best):.2f}")
-    for name in (*CONTEST_PICKS, "rigid score"):  # each `contest_pick` exactly as the harness applies it
-        picks = []
-        for fits in contests:
-            by_hyp = {f["hyp"]: f for f in fits}
-            hyp = (min(by_hyp, key=lambda h: by_hyp[h]["score"]) if name == "rigid score" else
-                   contest_winner(name, {h: f["best_loss"] for h, f in by_hyp.items()}, by_hyp))
-            picks.append(by_hyp[hyp]["error"])
-        agree = sum(p == b for p, b in zip(picks, best))
-        print(f"  {name:<12} picked the better fit on {agree} of {len(contests)} pairs, mean error {np.mean(picks):.2f}")
+    names = sorted({fits[0]["dataset"] for fits in contests})
+    groups = [("all", contests)] + ([(n, [f for f in contests if f[0]["dataset"] == n]) for n in names]
+                                    if len(names) > 1 else [])
+    for title, group in groups:
+        best = [min(f["error"] for f in fits) for fits in group]
+        desc = [fits[0]["descriptor_error"] for fits in group if "descriptor_error" in fits[0]]
+        print(f"\n{title}: {len(group)} pairs; the better fit of each: mean error {np.mean(best):.2f}"
+              + (f"; the descriptor map's mean error {np.mean(desc):.2f}" if len(desc) == len(group) else ""))
+        for name in (*CONTEST_PICKS, *CRITERIA):
+            picks = picked_errors(group, name)
+            if picks is not None:
+                agree = sum(p == b for p, b in zip(picks, best))
+                print(f"  {name:<18} picked the better fit on {agree} of {len(group)} pairs, mean error {np.mean(picks):.2f}")
 
 
 def main() -> None:
@@ -108,6 +154,7 @@ def main() -> None:
     ap.add_argument("--dataset", action="append", default=[], help="with --pairs: fit the contested pairs of its sample")
     ap.add_argument("--pairs", dest="sample", type=int, default=60, help="the sample's size, with --dataset")
     ap.add_argument("--out", type=Path, default=None, help="one JSON line per fit, read back to resume")
+    ap.add_argument("--maps", type=Path, default=None, help="a folder for each fit's point map (.npy)")
     args = ap.parse_args()
     todo = [(name, pid, args.hypotheses.split(",")) for name, _, pid in (p.partition(":") for p in args.named)]
     for dataset in args.dataset:
@@ -119,10 +166,11 @@ def main() -> None:
         for hyp in hyps:
             if (dataset, pid, hyp) in done:
                 continue
-            rec = fit_hypothesis(dataset, pid, hyp)
+            rec = fit_hypothesis(dataset, pid, hyp, args.maps)
             recs.append(rec)
             print(f"{pid} {hyp:>10}: {rec['off']:6.1f} deg off, error {rec['error']:6.2f}, best loss {rec['best_loss']:7.2f}, "
-                  f"score {rec['score']:.3f}, distortion {rec['distortion']:.3f}, orientation {rec['orientation']:.2f}",
+                  f"score {rec['score']:.3f}, distortion {rec['distortion']:.3f}, orientation {rec['orientation']:.2f}, "
+                  f"agreement {rec['agreement']['mean']:.3f}",
                   flush=True)
             if args.out:
                 with args.out.open("a") as fh:
