@@ -289,3 +289,25 @@ def test_close_calls_name_the_pairs_a_lower_score_contest_would_add(bench_script
     calls = bench_script("facing_check").close_calls(rows)
     assert [(k["pair"], k["best"]) for k in calls] == [("close", "fit"), ("behind", "fit-trimmed")]
     assert calls[1]["ratio"] == pytest.approx(0.97) and calls[1]["best_off"] == pytest.approx(25.0)
+
+
+def test_pose_contest_criteria_read_off_recorded_fits(bench_script):
+    """bench/pose_contest.py keeps, per contest, the fit each criterion prefers: the harness's own
+    contest_pick rules, and the agreement with the descriptor map (lowest distance wins); fits recorded
+    before the agreement was leave that criterion out instead of guessing (docs/experiments.md, s44)."""
+    def fit(hyp, error, orientation, agree, score=0.2):
+        return {"dataset": "faust", "pair": "p", "hyp": hyp, "error": error, "orientation": orientation,
+                "distortion": 0.03, "best_loss": 50.0, "score": score, "agreement": {"mean": agree, "median": agree}}
+
+    pc = bench_script("pose_contest")
+    verts1 = np.array([[0.0, 0, 0], [3.0, 4.0, 0], [0, 0, 1.0]])
+    a = pc.agreement(np.array([0, 1, 2, 2]), np.array([1, 1, 2, 0]), verts1)
+    assert a["mean"] == pytest.approx(1.5) and a["median"] == pytest.approx(0.5)
+    contests = [[fit("none", 50.0, 0.95, 0.30, 0.25), fit("fit", 2.0, 0.90, 0.02, 0.18)],
+                [fit("none", 2.5, 0.97, 0.10, 0.30), fit("fit", 20.0, 0.93, 0.05, 0.20)]]
+    assert pc.picked_errors(contests, "orientation") == [50.0, 2.5]
+    assert pc.picked_errors(contests, "agreement (median)") == [2.0, 20.0]
+    assert pc.picked_errors(contests, "rigid score") == [2.0, 20.0]
+    del contests[1][0]["agreement"]
+    assert pc.picked_errors(contests, "agreement (mean)") is None
+    assert pc.picked_errors(contests, "orientation") == [50.0, 2.5]
