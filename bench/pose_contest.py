@@ -10,11 +10,18 @@ Named pairs are fitted from `--hypotheses` (default the stored pose `none` and t
 With `--dataset D --pairs N`, a spread sample of N training pairs is aligned as `snk`'s defaults do
 and only the pairs the default rule sends to a contest are fitted, from the hypotheses of that
 contest: how often the default contest errs on the data it runs on. `--out` keeps one JSON line per
-fit and is read back, so a stopped run resumes. The last lines say, per criterion (each
-`contest_pick`: orientation, distortion, objective = lowest loss; and the lowest rigid score), on how many pairs it picked the fit of
-lower error and the mean error of its picks, beside the better fit of each pair; the three
-`contest_pick` rules are applied by the harness's own `eval.align.contest_winner`. Each fit takes the
-time of one `snk` pair.
+fit and is read back, so a stopped run resumes. Each fit takes the time of one `snk` pair.
+
+Each fit also records its `agreement`: how far SNK's map lands from the descriptor map that
+`align=auto` scores its hypotheses through (the mirror-checked `wks` map after ZoomOut, intrinsic and
+so blind to the pose), as the mean and the median distance between the two images of each source
+vertex on the target (unit area), and that descriptor map's error. With `--maps DIR` each fit's point
+map is kept there, so that a later criterion can be read off the same fits.
+
+The last lines say, per criterion (each `contest_pick`: orientation, distortion, objective = lowest
+loss; the lowest rigid score; the closest agreement), on how many contests it picked the fit of lower
+error and the mean error of its picks, beside the better fit of each pair, over all pairs and per
+dataset; the three `contest_pick` rules are applied by the harness's own `eval.align.contest_winner`.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 
 def contested_pairs(dataset: str, n: int) -> list[tuple[str, str, list[str]]]:
     """(dataset, pair id, contest) for the pairs of a spread training sample that `snk`'s default pose
@@ -91,11 +99,12 @@ def fit_hypothesis(dataset: str, pid: str, hyp: str, maps: Path | None = None) -
     if maps is not None:
         maps.mkdir(parents=True, exist_ok=True)
         np.save(maps / f"{dataset}__{pid}__{hyp}.npy", p2p_21)
-    return {"agreement": agreement(p2p_21, p2p_desc, s1.verts_unit),
-            "descriptor_error": float(100 * pair_errors(p2p_desc, gt["idx1"], gt["idx2"], src, rows).mean()),"dataset": dataset, "pair": pid, "hyp": hyp, "off": rotation_angle(R.T @ R_oracle),
+    return {"dataset": dataset, "pair": pid, "hyp": hyp, "off": rotation_angle(R.T @ R_oracle),
             "error": float(100 * pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows).mean()),
             "best_loss": float(res["fit"]["info"]["best_loss"]), "score": float(cand["score"]),
-            "distortion": diag["distortion"], "orientation": diag["orientation"], "s": time.perf_counter() - t0}
+            "distortion": diag["distortion"], "orientation": diag["orientation"], "s": time.perf_counter() - t0,
+            "agreement": agreement(p2p_21, p2p_desc, s1.verts_unit),
+            "descriptor_error": float(100 * pair_errors(p2p_desc, gt["idx1"], gt["idx2"], src, rows).mean())}
 
 
 CRITERIA = {"rigid score": lambda f: f["score"], "agreement (mean)": lambda f: f["agreement"]["mean"],
