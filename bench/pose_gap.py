@@ -14,7 +14,11 @@ the hypotheses. Prints both means, their gap, how much of the gap each group car
 than `--worse`, with the zero-shot choice, its angle and its flip-aware error, and the shapes that
 recur in the pairs where the zero-shot row is worse. Where the zero-shot rows
 store each contested hypothesis's error (from 954cc46), also the run's mean under every `contest_pick`,
-read off exactly.
+and without the contest (the pose rule's own pick), read off exactly.
+
+    python bench/pose_gap.py --results RESULTS --dataset smal --zero-shot "snk[pose_contest=turns]" --readoff-only
+
+prints that read-off alone, for a run without an oracle run beside it (training pairs).
 """
 
 from __future__ import annotations
@@ -58,14 +62,16 @@ def recurring_shapes(pair_ids: list[str], top: int = 5) -> list[tuple[str, int]]
 
 
 def contest_readoff(rows: list[dict]) -> dict[str, dict]:
-    """From a run's rows, what each `contest_pick` (and the better fit, by the truth) would give: the run's
-    mean with each contested pair at that pick's hypothesis, and on how many contests it picked the
-    better fit. Exact: contested rows store every hypothesis's objective, diagnostics and error."""
+    """From a run's rows, what each `contest_pick` (and the better fit, by the truth, and the pose rule's
+    own pick without the contest) would give: the run's mean with each contested pair at that pick's
+    hypothesis, and on how many contests it picked the better fit. Exact: contested rows store every
+    hypothesis's objective, diagnostics and error."""
     from eval.align import CONTEST_PICKS, contest_winner
 
     contested = [r for r in rows if r["info"].get("align_contest_errors_x100")]
     out = {}
-    for pick in (*CONTEST_PICKS, "the better fit"):
+    first = all(r["info"].get("align_contest") for r in contested)  # rows that name the rule's own pick
+    for pick in (*CONTEST_PICKS, "the better fit", *(["no contest"] if contested and first else [])):
         total, better = 0.0, 0
         for r in rows:
             info = r["info"]
@@ -73,8 +79,12 @@ def contest_readoff(rows: list[dict]) -> dict[str, dict]:
             if not errors:
                 total += r["mean_error_x100"]
                 continue
-            name = (min(errors, key=errors.get) if pick == "the better fit" else
-                    contest_winner(pick, info["align_contest_objectives"], info["align_contest_diagnostics"]))
+            if pick == "the better fit":
+                name = min(errors, key=errors.get)
+            elif pick == "no contest":  # the hypothesis the pose rule chose before the contest
+                name = info["align_contest"][0]
+            else:
+                name = contest_winner(pick, info["align_contest_objectives"], info["align_contest_diagnostics"])
             total += errors[name]
             better += errors[name] == min(errors.values())
         out[pick] = {"mean": total / len(rows), "better": better, "contests": len(contested)}
@@ -153,6 +163,25 @@ def report(records: list[dict], near: float, worse: float, readoff: dict | None 
             print("  shapes in several of them: " + ", ".join(f"{name} ({n})" for name, n in shapes))
 
 
+def print_readoff(results: Path, dataset: str, label: str) -> None:
+    """The contest read-off of the largest run labelled `label` on `dataset`, whatever its split."""
+    from eval import store
+    from protocols import get_protocol
+    from reports.tables import largest_runs
+
+    name = get_protocol(dataset)["name"]
+    runs = largest_runs([r for r in store.read_runs(results) if r.spec.get("dataset") == name], label)
+    if not runs:
+        raise SystemExit(f"no {name} run labelled {label!r} in {results}")
+    run = next(iter(runs.values()))
+    readoff = contest_readoff(run.ok)
+    contests = next(iter(readoff.values()))["contests"]
+    print(f"{run.rdir}: {len(run.ok)} pairs, mean of the pair means {np.mean([r['mean_error_x100'] for r in run.ok]):.2f}, "
+          f"{contests} contested")
+    for pick, r in readoff.items():
+        print(f"  {pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", required=True, type=Path)
@@ -162,7 +191,12 @@ def main() -> None:
     ap.add_argument("--oracle", default="snk[align=oracle]")
     ap.add_argument("--near", type=float, default=30.0)
     ap.add_argument("--worse", type=float, default=5.0)
+    ap.add_argument("--readoff-only", action="store_true",
+                    help="only the contest read-off of the --zero-shot run (no oracle run needed: training pairs)")
     args = ap.parse_args()
+    if args.readoff_only:
+        print_readoff(args.results, args.dataset, args.zero_shot)
+        return
     records, readoff = measured_pairs(args.results, args.oracle_results or args.results, args.dataset, args.zero_shot,
                                       args.oracle)
     report(records, args.near, args.worse, readoff)

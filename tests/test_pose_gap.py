@@ -53,7 +53,8 @@ def test_contest_picks_read_off_stored_rows(bench_script):
     """Two contested rows and one plain row: each pick's mean takes that pick's hypothesis's error."""
     def contested(errors, objectives, orientation, distortion, choice):
         diag = {k: {"orientation": orientation[k], "distortion": distortion[k]} for k in errors}
-        return {"mean_error_x100": errors[choice], "info": {"align_choice": choice, "align_contest_errors_x100": errors,
+        return {"mean_error_x100": errors[choice], "info": {"align_choice": choice, "align_contest": list(errors),
+                                                            "align_contest_errors_x100": errors,
                                                             "align_contest_objectives": objectives,
                                                             "align_contest_diagnostics": diag}}
     rows = [contested({"none": 50.0, "fit": 2.0}, {"none": 1.0, "fit": 2.0}, {"none": 0.8, "fit": 0.9},
@@ -66,6 +67,8 @@ def test_contest_picks_read_off_stored_rows(bench_script):
     assert r["objective"]["mean"] == pytest.approx((50 + 30 + 4) / 3) and r["objective"]["better"] == 0
     assert r["distortion"]["mean"] == pytest.approx((50 + 30 + 4) / 3)
     assert r["the better fit"]["mean"] == pytest.approx(3.0) and r["the better fit"]["contests"] == 2
+    # without the contest each pair keeps the first hypothesis listed, the pose rule's own pick
+    assert r["no contest"]["mean"] == pytest.approx((50 + 3 + 4) / 3) and r["no contest"]["better"] == 1
 
 
 def test_recurring_shapes_of_the_worse_pairs(bench_script):
