@@ -120,9 +120,10 @@ def picked_errors(contests: list[list[dict]], name: str) -> list[float] | None:
     for fits in contests:
         by_hyp = {f["hyp"]: f for f in fits}
         if name in CRITERIA:
-            if any("agreement" not in f for f in fits):
+            try:
+                hyp = min(by_hyp, key=lambda h: CRITERIA[name](by_hyp[h]))
+            except KeyError:
                 return None
-            hyp = min(by_hyp, key=lambda h: CRITERIA[name](by_hyp[h]))
         else:
             hyp = contest_winner(name, {h: f["best_loss"] for h, f in by_hyp.items()}, by_hyp)
         picks.append(by_hyp[hyp]["error"])

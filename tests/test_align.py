@@ -311,3 +311,4 @@ def test_pose_contest_criteria_read_off_recorded_fits(bench_script):
     del contests[1][0]["agreement"]
     assert pc.picked_errors(contests, "agreement (mean)") is None
     assert pc.picked_errors(contests, "orientation") == [50.0, 2.5]
+    assert pc.picked_errors(contests, "rigid score") == [2.0, 20.0]  # it reads the score, which every fit has
