@@ -91,20 +91,25 @@ def contest_readoff(rows: list[dict]) -> dict[str, dict]:
     return out
 
 
+def labelled_runs(results: Path, dataset_name: str, label: str) -> dict:
+    """Dataset column -> the largest run labelled `label` on that dataset in a results folder."""
+    from eval import store
+    from reports.tables import largest_runs
+
+    return largest_runs([r for r in store.read_runs(results) if r.spec.get("dataset") == dataset_name], label)
+
+
 def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: str,
                    oracle_label: str) -> tuple[list[dict], dict]:
     """One record per pair both runs finished (errors, the zero-shot choice, its angle from the oracle),
     and the zero-shot run's `contest_readoff`."""
     from eval import datasets as ds
-    from eval import store
     from eval.align import rigid_rotation
     from protocols import get_protocol
-    from reports.tables import largest_runs
 
     entry, root = get_protocol(dataset), ds.data_root()
-    zs_runs = largest_runs([r for r in store.read_runs(results) if r.spec.get("dataset") == entry["name"]], zs_label)
-    or_runs = largest_runs([r for r in store.read_runs(oracle_results) if r.spec.get("dataset") == entry["name"]],
-                           oracle_label)
+    zs_runs = labelled_runs(results, entry["name"], zs_label)
+    or_runs = labelled_runs(oracle_results, entry["name"], oracle_label)
     common = sorted(set(zs_runs) & set(or_runs))
     if not common:
         raise SystemExit(f"no {entry['name']} runs labelled {zs_label!r} in {results} and {oracle_label!r} in {oracle_results}")
@@ -165,12 +170,10 @@ def report(records: list[dict], near: float, worse: float, readoff: dict | None 
 
 def print_readoff(results: Path, dataset: str, label: str) -> None:
     """The contest read-off of the largest run labelled `label` on `dataset`, whatever its split."""
-    from eval import store
     from protocols import get_protocol
-    from reports.tables import largest_runs
 
     name = get_protocol(dataset)["name"]
-    runs = largest_runs([r for r in store.read_runs(results) if r.spec.get("dataset") == name], label)
+    runs = labelled_runs(results, name, label)
     if not runs:
         raise SystemExit(f"no {name} run labelled {label!r} in {results}")
     run = next(iter(runs.values()))
