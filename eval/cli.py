@@ -365,8 +365,11 @@ def prepare(dataset, output, target_verts, jobs, force, data_root):
               help="Only the pairs the run LABEL has finished, in every run of its dataset (as report --pairs-of).")
 @click.option("--add", is_flag=True,
               help="Keep the runs already in OUTPUT; an exported run replaces one with its label, dataset and split.")
+@click.option("--beside", is_flag=True,
+              help="With --add: keep shipped runs of the same label too, replacing only a run of the same path "
+                   "(a base sample run beside the full run, for the ablation table).")
 @DATA_ROOT
-def export(results, output, dsets, labels, splits, pairs_of, add, data_root):
+def export(results, output, dsets, labels, splits, pairs_of, add, beside, data_root):
     """Write the per-pair records of stored runs (no arrays) as compact text: a folder that `report
     --results` reads on a clone without data or results (each run's median and curves computed here)."""
     from protocols import get_protocol
@@ -375,6 +378,8 @@ def export(results, output, dsets, labels, splits, pairs_of, add, data_root):
     from .export import export_runs, is_shipped, run_path, shipped_parts
     from .store import read_runs, results_root
 
+    if beside and not add:
+        raise click.UsageError("--beside keeps shipped runs beside the exported ones: it needs --add")
     names = {get_protocol(d)["name"] for d in dsets}
     runs = [r for r in read_runs(results_root(results)) if r.rows and not r.shipped
             and (not names or r.spec["dataset"] in names) and (not labels or run_label(r.spec) in labels)
@@ -390,8 +395,12 @@ def export(results, output, dsets, labels, splits, pairs_of, add, data_root):
     keep = []
     if add and is_shipped(Path(output)):
         which = lambda spec: (spec["dataset"], spec.get("split", "test"), run_label(spec))  # noqa: E731
-        replaced = {which(r.spec) for r in runs}  # a run of the same path has the same spec, so this label
-        keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if which(line["spec"]) not in replaced]
+        if beside:
+            replaced = {run_path(r) for r in runs}
+            keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if line["path"] not in replaced]
+        else:
+            replaced = {which(r.spec) for r in runs}  # a run of the same path has the same spec, so this label
+            keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if which(line["spec"]) not in replaced]
     n_runs, n_rows = export_runs(runs, Path(output), totals, keep)
     click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}"
                + (f" ({len(keep)} runs kept from it)" if add else ""))

@@ -259,6 +259,22 @@ def ablation_bases() -> dict[str, str]:
     return {name: m["ablation_of"] for name, m in available().items() if m.get("ablation_of")}
 
 
+def processors(run: store.StoredRun) -> set:
+    """The processors a run's finished pairs ran on (None for rows recorded before the processor was)."""
+    return {(r.get("versions") or {}).get("cpu") for r in run.ok}
+
+
+def ablation_base(run: store.StoredRun, bases: list[store.StoredRun]) -> store.StoredRun | None:
+    """The base-method run an ablation run is set beside, of `bases` (same label and dataset): one that
+    ran on the ablation's processors where there is one, since SNK's fits move with the processor
+    (docs/experiments.md s46), and of those the one sharing the most pairs with it; None if none shares one."""
+    ids = {r["pair_id"] for r in run.ok}
+    shared = lambda b: len(ids & {r["pair_id"] for r in b.ok})  # noqa: E731
+    bases = [b for b in bases if shared(b)]
+    same = [b for b in bases if processors(b) == processors(run)]
+    return max(same or bases, key=shared, default=None)
+
+
 def ablation_table(out: Path, stored: list[store.StoredRun] | None = None) -> pd.DataFrame:
     """Every stored run of a registered ablation beside its base method run with the same options (an
     ablation under `align=oracle` beside `snk[align=oracle]`) on the same pairs: per dataset, the
@@ -273,17 +289,16 @@ def ablation_table(out: Path, stored: list[store.StoredRun] | None = None) -> pd
     for label, name in labels:
         base = ablations[name]
         base_label = base + label[len(name):]  # the same options on the base method
-        bases = largest_runs(runs, base_label)
         for col, run in sorted(largest_runs(runs, label).items()):
-            if col not in bases:
+            base_run = ablation_base(run, [r for r in runs if run_label(r.spec) == base_label
+                                           and run_dataset_label(r.spec) == col])
+            if base_run is None:
                 continue
-            ids = {r["pair_id"] for r in run.ok} & {r["pair_id"] for r in bases[col].ok}
-            if not ids:
-                continue
+            ids = {r["pair_id"] for r in run.ok} & {r["pair_id"] for r in base_run.ok}
             mean = lambda r: summarise_run(r.only(ids), len(ids))["mean_error_x100"]  # as the leaderboard pools it
             dataset = run.spec["dataset"]
             records.append({"dataset": col, "method": label, "pairs": len(ids), "mean_error_x100": mean(run),
-                            "base": base_label, "base on the same pairs": mean(bases[col]),
+                            "base": base_label, "base on the same pairs": mean(base_run),
                             "paper": quoted.get((name, dataset), np.nan),
                             f"paper, {base}": quoted.get((base, dataset), np.nan)})
     return pd.DataFrame.from_records(records)
@@ -313,7 +328,7 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
     abl = ablation_table(out, stored)
     abl_md = ("" if not len(abl) else
               f"\n{h} Ablations\n\nEach registered ablation of `snk` beside `snk` run with the same options (`base`) on the "
-              "pairs both have finished (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r, its full "
+              "pairs both have finished, a base run on the same processor where one is stored (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r, its full "
               "configuration, ground-truth-aligned data).\n\n"
               f"{to_markdown(abl)}\n")
     return (f"{board}{abl_md}\n{h} Measured runs\n\n"

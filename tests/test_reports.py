@@ -240,3 +240,23 @@ def test_ablation_table_sets_each_ablation_beside_its_method_on_the_same_pairs(t
     quoted = pd.read_csv(ABLATIONS_QUOTED)
     registered = {n for n, m in matchers.available().items() if m.get("ablation_of") == "snk"}
     assert set(quoted["method"]) == registered | {"snk"} and len(registered) == 10
+
+
+def test_ablation_base_is_a_run_on_the_ablations_processor_where_one_is_stored():
+    """SNK's fits move with the processor: an ablation is set beside the base run made on its processor
+    (a 20-pair sample) rather than a larger run from another machine, and beside the largest otherwise."""
+    from pathlib import Path
+
+    from eval.store import StoredRun
+    from reports.tables import ablation_base
+
+    def run(name, pairs, cpu):
+        rows = [{"pair_id": f"p{i}", "status": "ok", "versions": {"cpu": cpu} if cpu else {}} for i in range(pairs)]
+        return StoredRun(Path(name), {}, rows)
+
+    ablation = run("abl", 20, "AMD EPYC")
+    full_elsewhere, sample_here = run("full", 190, None), run("sample", 20, "AMD EPYC")
+    assert ablation_base(ablation, [full_elsewhere, sample_here]) is sample_here
+    assert ablation_base(ablation, [full_elsewhere]) is full_elsewhere
+    assert ablation_base(run("abl2", 20, "Intel Xeon"), [run("a", 5, None), full_elsewhere]) is full_elsewhere
+    assert ablation_base(ablation, [StoredRun(Path("none"), {}, [])]) is None  # no shared pair

@@ -94,6 +94,30 @@ def test_export_add_keeps_the_shipped_runs_and_replaces_one_of_the_same_label(tm
     assert (shipped / "pairs.csv.gz").read_bytes() == before
 
 
+def test_export_beside_keeps_a_shipped_run_of_the_same_label_and_replaces_only_its_own_path(tmp_path):
+    """--beside adds a sample run next to the shipped full run of its label (the ablation table's base on
+    this processor) instead of replacing it; re-exporting the same path still replaces it."""
+    import shutil
+
+    full, sample, shipped = tmp_path / "full", tmp_path / "sample", tmp_path / "shipped"
+    run = plan_run("synthetic", "nn-xyz", pairs=5, out=full)
+    execute(run, progress=False)
+    _invoke("export", "--results", str(full), "-o", str(shipped))
+    other = sample / run.rdir.relative_to(full).parent / "0123456789"  # the same label under another run key
+    shutil.copytree(run.rdir, other)
+    for f in sorted((other / "pairs").glob("*.json"))[2:]:
+        f.unlink()
+    out = _invoke("export", "--results", str(sample), "-o", str(shipped), "--add", "--beside")
+    assert "(1 runs kept from it)" in out
+    assert sorted(len(r.rows) for r in read_runs(shipped)) == [2, 5]
+    assert "(1 runs kept from it)" in _invoke("export", "--results", str(sample), "-o", str(shipped), "--add", "--beside")
+    assert sorted(len(r.rows) for r in read_runs(shipped)) == [2, 5]  # its own path replaced, not doubled
+    _invoke("export", "--results", str(sample), "-o", str(shipped), "--add")  # without --beside: the label replaced
+    assert [len(r.rows) for r in read_runs(shipped)] == [2]
+    result = CliRunner().invoke(main, ["export", "--results", str(sample), "-o", str(shipped), "--beside"])
+    assert result.exit_code != 0 and "--beside" in result.output
+
+
 BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --no-details --heading-level 3 -->"  # as bench/readme_tables.py
 END = "<!-- end of tables -->"
 
