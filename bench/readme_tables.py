@@ -6,7 +6,7 @@
 README.md: the block between its generated-tables markers, `snk-bench report --results results
 --no-quoted --no-details --heading-level 3` (the leaderboard; the table of every run is on the page).
 docs/results.md: a short header, the full report with the quoted rows
-of the SNK paper and of later papers, and the cumulative curves of every dataset (docs/figures/).
+of the SNK paper and of later papers, and the cumulative curves of every dataset (docs/figures/: the leaderboard's runs).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def main() -> None:
     page = PAGE_HEAD + render(Path(args.results), "md", with_quoted=True).strip() + "\n"
     figures = REPO / "docs" / "figures"
     shutil.rmtree(figures, ignore_errors=True)
-    pngs = [f for f in plot_curves(Path(args.results), figures) if f.suffix == ".png"]
+    pngs = [f for f in plot_curves(Path(args.results), figures, leaderboard_only=True) if f.suffix == ".png"]
     for pdf in figures.glob("*.pdf"):
         pdf.unlink()
     if pngs:

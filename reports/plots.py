@@ -8,30 +8,39 @@ import numpy as np
 
 from eval.metrics import PRINCETON_T
 
-from .tables import run_dataset_label, run_label, summarised_runs
+from .tables import ablation_bases, run_dataset_label, run_label, summarised_runs
 
 
-def stored_curves(out: Path, pairs_of: str | None = None) -> dict[str, list[tuple[str, dict]]]:
+def stored_curves(out: Path, pairs_of: str | None = None,
+                  leaderboard_only: bool = False) -> dict[str, list[tuple[str, dict]]]:
     """dataset label -> [(run label, its summary)] for every run with finished pairs (tables.summarised_runs).
 
     `pairs_of` (a run label) keeps only the pairs that run has finished, as `report --pairs-of` does,
     and leaves out runs that lack some of them: every curve is then over the same pairs.
+    `leaderboard_only`: the runs the leaderboard shows, the largest of each label and no registered
+    ablation (those have their own table), so that a figure stays readable.
     """
-    by_ds: dict[str, list] = {}
-    for run, summary in summarised_runs(out, pairs_of):
+    by_ds: dict[str, dict] = {}
+    ablations = ablation_bases() if leaderboard_only else {}
+    for n, (run, summary) in enumerate(summarised_runs(out, pairs_of)):
         if not summary["pairs_ok"] or (pairs_of and summary["pairs_ok"] < summary["pairs_total"]):
             continue
         if summary.get("curve_025") is None:  # a shipped run restricted to other pairs than it exported
             continue
+        if run.spec["method"] in ablations:
+            continue
         oracle = run.spec["config"].get("align") == "oracle"
         label = run_label(run.spec) + (" (ground-truth alignment)" if oracle else "")
-        by_ds.setdefault(run_dataset_label(run.spec), []).append((label, summary))
-    return by_ds
+        runs = by_ds.setdefault(run_dataset_label(run.spec), {})
+        key = label if leaderboard_only else n
+        if key not in runs or summary["pairs_ok"] > runs[key][1]["pairs_ok"]:
+            runs[key] = (label, summary)
+    return {ds: list(runs.values()) for ds, runs in by_ds.items()}
 
 
 def plot_curves(out: Path, dest: Path, datasets: list[str] | None = None, t_max: float = 0.25,
-                pairs_of: str | None = None) -> list[Path]:
-    """Write <dest>/curves_<dataset>.png and .pdf; returns the paths written."""
+                pairs_of: str | None = None, leaderboard_only: bool = False) -> list[Path]:
+    """Write <dest>/curves_<dataset>.png and .pdf (the runs of `stored_curves`); returns the paths written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,7 +49,7 @@ def plot_curves(out: Path, dest: Path, datasets: list[str] | None = None, t_max:
     dest.mkdir(parents=True, exist_ok=True)
     written = []
     thresholds = PRINCETON_T[PRINCETON_T <= t_max + 1e-12]
-    for ds_name, runs in sorted(stored_curves(out, pairs_of).items()):
+    for ds_name, runs in sorted(stored_curves(out, pairs_of, leaderboard_only).items()):
         if datasets and not any(d.lower() in ds_name.lower() for d in datasets):
             continue
         fig, ax = plt.subplots(figsize=(5.5, 4.2))

@@ -260,3 +260,26 @@ def test_ablation_base_is_a_run_on_the_ablations_processor_where_one_is_stored()
     assert ablation_base(ablation, [full_elsewhere]) is full_elsewhere
     assert ablation_base(run("abl2", 20, "Intel Xeon"), [run("a", 5, None), full_elsewhere]) is full_elsewhere
     assert ablation_base(ablation, [StoredRun(Path("none"), {}, [])]) is None  # no shared pair
+
+
+def test_leaderboard_only_curves_keep_the_largest_run_of_each_label_and_no_ablation(tmp_path, monkeypatch):
+    """The results page's figures: one curve a label (its largest run), ablations left to their table."""
+    import shutil
+
+    from baselines.matchers import match_nn_xyz
+    from eval import matchers
+    from reports.plots import stored_curves
+
+    monkeypatch.setitem(matchers.MATCHERS, "nn-xyz-again", {
+        **matchers.get_matcher("nn-xyz"), "fn": match_nn_xyz, "ablation_of": "nn-xyz", "description": "test ablation"})
+    full = plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path)
+    execute(full, progress=False)
+    sample = full.rdir.parent / "0123456789"  # the same label under another run key, one pair
+    shutil.copytree(full.rdir, sample)
+    for f in sorted((sample / "pairs").glob("*.json"))[1:]:
+        f.unlink()
+    execute(plan_run("synthetic", "nn-xyz-again", pairs=2, out=tmp_path), progress=False)
+    every = stored_curves(tmp_path)["synthetic"]
+    assert sorted((label, s["pairs_ok"]) for label, s in every) == [("nn-xyz", 1), ("nn-xyz", 3), ("nn-xyz-again", 2)]
+    board = stored_curves(tmp_path, leaderboard_only=True)["synthetic"]
+    assert [(label, s["pairs_ok"]) for label, s in board] == [("nn-xyz", 3)]
