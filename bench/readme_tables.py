@@ -5,7 +5,7 @@
 
 README.md: the block between its generated-tables markers, `snk-bench report --results results
 --no-quoted --no-details --heading-level 3` (the leaderboard; the table of every run is on the page).
-docs/results.md: a short header, the full report with the quoted rows
+docs/results.md: a short header, the paper's tables 1 and 2 (the leaderboard's columns of each), the full report with the quoted rows
 of the SNK paper and of later papers, and the cumulative curves of every dataset (docs/figures/: the leaderboard's runs).
 """
 
@@ -33,7 +33,7 @@ truth) used the ground truth for the pose. How the runs were made: the README's 
 
 def main() -> None:
     from reports.plots import plot_curves
-    from reports.tables import render
+    from reports.tables import paper_tables, render
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--results", default=str(REPO / "results"))
@@ -45,7 +45,7 @@ def main() -> None:
     if not re.search(pattern, text, re.S):
         raise SystemExit(f"{readme}: no block between {BEGIN!r} and {END!r}")
     readme.write_text(re.sub(pattern, lambda _: f"{BEGIN}\n{block}\n{END}", text, flags=re.S))
-    page = PAGE_HEAD + render(Path(args.results), "md", with_quoted=True).strip() + "\n"
+    page = PAGE_HEAD + paper_tables(Path(args.results)) + "\n" + render(Path(args.results), "md", with_quoted=True).strip() + "\n"
     figures = REPO / "docs" / "figures"
     shutil.rmtree(figures, ignore_errors=True)
     pngs = [f for f in plot_curves(Path(args.results), figures, leaderboard_only=True) if f.suffix == ".png"]

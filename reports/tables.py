@@ -304,6 +304,26 @@ def ablation_table(out: Path, stored: list[store.StoredRun] | None = None) -> pd
     return pd.DataFrame.from_records(records)
 
 
+# The SNK paper's two result tables: near-isometric sets, and the non-isometric SMAL_r.
+PAPER_TABLES = {"Table 1: near-isometric (FAUST_r, SCAPE_r, SHREC'19)": ("FAUST_r", "SCAPE_r", "SHREC19_r_rebuilt"),
+                "Table 2: non-isometric (SMAL_r)": ("SMAL_r",)}
+
+
+def paper_tables(out: Path, heading_level: int = 2, stored: list[store.StoredRun] | None = None) -> str:
+    """The leaderboard (measured and quoted rows) cut as the paper's tables 1 and 2: the test columns of
+    each, the rows with a number in one of them."""
+    wide, _ = leaderboard(out, with_quoted=True, coverage=True, stored=stored)
+    parts = []
+    for title, cols in PAPER_TABLES.items():
+        cols = [c for c in cols if c in wide.columns]
+        if not cols:
+            continue
+        table = wide[["kind", "method", *cols]]
+        table = table[table[cols].notna().any(axis=1)]
+        parts.append(f"{'#' * heading_level} {title}\n\n{to_markdown(table.reset_index(drop=True))}\n")
+    return "\n".join(parts)
+
+
 def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str | None = None,
            heading_level: int = 2, with_details: bool = True) -> str:
     stored = store.read_runs(out)  # once, for the leaderboard and the ablation table

@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from eval.cli import main
 from eval.runner import execute, plan_run
 from eval.store import read_runs
-from reports.tables import leaderboard, render
+from reports.tables import leaderboard, paper_tables, render
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -135,6 +135,14 @@ def test_readme_and_results_page_are_the_reports_of_the_shipped_results():
     assert readme_block().strip() == render(REPO / "results", "md", with_quoted=False, heading_level=3, with_details=False).strip()
     page = (REPO / "docs" / "results.md").read_text()
     assert render(REPO / "results", "md", with_quoted=True).strip() in page
+    tables = paper_tables(REPO / "results")
+    assert tables in page
+    near, smal = tables.split("## Table 2")
+    assert "| kind | method | FAUST_r | SCAPE_r | SHREC19_r_rebuilt |" in near and "SMAL_r |" not in near
+    assert "| kind | method | SMAL_r |" in smal and "FAUST_r" not in smal
+    for table in (near, smal):  # SNK's own quoted row and our two rows of it in each
+        assert "SNK (zero-shot, ground-truth-aligned)" in table and "| measured | snk |" in table
+        assert "| measured, ground-truth alignment, not zero-shot | snk[align=oracle] |" in table
 
 
 @pytest.mark.skipif(not (REPO / "results" / "runs.jsonl").is_file(), reason="no shipped results/ in this checkout")
