@@ -301,7 +301,8 @@ def ablation_table(out: Path, stored: list[store.StoredRun] | None = None) -> pd
                             "base": base_label, "base on the same pairs": mean(base_run),
                             "paper": quoted.get((name, dataset), np.nan),
                             f"paper, {base}": quoted.get((base, dataset), np.nan)})
-    return pd.DataFrame.from_records(records)
+    table = pd.DataFrame.from_records(records)
+    return table.sort_values(["dataset", "method"], ignore_index=True) if len(table) else table
 
 
 # The SNK paper's two result tables: near-isometric sets, and the non-isometric SMAL_r.
@@ -348,8 +349,8 @@ def render(out: Path, fmt: str = "md", with_quoted: bool = True, pairs_of: str |
     abl = ablation_table(out, stored)
     abl_md = ("" if not len(abl) else
               f"\n{h} Ablations\n\nEach registered ablation of `snk` beside `snk` run with the same options (`base`) on the "
-              "pairs both have finished, a base run on the same processor where one is stored (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r, its full "
-              "configuration, ground-truth-aligned data).\n\n"
+              "pairs both have finished, a base run on the same processor where one is stored (error x100); `paper`: the SNK paper's supplementary tables (FAUST_r only, its "
+              "full-resolution configuration on ground-truth-aligned data; the rows here run `snk`'s fast mode).\n\n"
               f"{to_markdown(abl)}\n")
     return (f"{board}{abl_md}\n{h} Measured runs\n\n"
             f"Error x100 over all points of all pairs; AUC of the cumulative curve on [0, 0.10]; "
