@@ -394,13 +394,13 @@ def export(results, output, dsets, labels, splits, pairs_of, add, beside, data_r
               for r in runs}
     keep = []
     if add and is_shipped(Path(output)):
-        which = lambda spec: (spec["dataset"], spec.get("split", "test"), run_label(spec))  # noqa: E731
-        if beside:
-            replaced = {run_path(r) for r in runs}
-            keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if line["path"] not in replaced]
-        else:
-            replaced = {which(r.spec) for r in runs}  # a run of the same path has the same spec, so this label
-            keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if which(line["spec"]) not in replaced]
+        # what an exported run replaces: the shipped run of its path, or (a run of the same path has the
+        # same spec) of its label, dataset and split
+        def which(path: str, spec: dict):
+            return path if beside else (spec["dataset"], spec.get("split", "test"), run_label(spec))
+
+        replaced = {which(run_path(r), r.spec) for r in runs}
+        keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if which(line["path"], line["spec"]) not in replaced]
     n_runs, n_rows = export_runs(runs, Path(output), totals, keep)
     click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}"
                + (f" ({len(keep)} runs kept from it)" if add else ""))
