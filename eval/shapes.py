@@ -8,6 +8,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from threadpoolctl import threadpool_limits
 
 from snk.geometry import edge_graph, face_areas
 
@@ -57,7 +58,7 @@ class Shape:
         k_store = min(MAX_EIGS, self.n - 2)
         if k > k_store:
             raise ValueError(f"{self.name}: {k} eigenpairs asked, at most {k_store} are available")
-        key = self.key + f"-k{k_store}"
+        key = self.key + f"-k{k_store}-1thread"  # files from before the one-thread solver may differ: not reused
         arrays, meta = cached("spectral", key,
                               lambda: laplacian_eigen(self.verts_unit, self.faces, k_store, self.source or self.name),
                               expect={"evecs": (self.n, k_store), "mass": (self.n,), "evals": (k_store,)},
@@ -96,7 +97,11 @@ def cotan_laplacian(verts: np.ndarray, faces: np.ndarray) -> tuple[sp.csr_matrix
 
 
 def laplacian_eigen(verts: np.ndarray, faces: np.ndarray, k: int, source: str) -> dict:
-    """Generalised eigenpairs L phi = lambda M phi by shift-invert, retried with a diagonal shift."""
+    """Generalised eigenpairs L phi = lambda M phi by shift-invert, retried with a diagonal shift.
+
+    Always on one BLAS thread: with several, ARPACK's sums round differently, and eigenvectors of close
+    eigenvalues (and the sign rule below) come out otherwise, so a cached basis, and every row computed
+    from it, would depend on the thread count of the process that happened to compute it first."""
     L, mass = cotan_laplacian(verts, faces)
     if np.any(mass <= 0) or not np.isfinite(L.data).all():
         raise DataError(f"{source}: degenerate mesh (vertices with zero area or non-finite cotangent weights)")
@@ -105,7 +110,8 @@ def laplacian_eigen(verts: np.ndarray, faces: np.ndarray, k: int, source: str) -
     last = None
     for shift in (0.0, 1e-8, 1e-6, 1e-4):
         try:
-            evals, evecs = sla.eigsh(L + shift * M, k=k, M=M, sigma=-1e-3, which="LM", v0=v0)
+            with threadpool_limits(limits=1, user_api="blas"):
+                evals, evecs = sla.eigsh(L + shift * M, k=k, M=M, sigma=-1e-3, which="LM", v0=v0)
             break
         except Exception as exc:  # ARPACK / factorisation failure on near-singular systems
             last = exc

@@ -55,3 +55,34 @@ def test_rows_do_not_depend_on_jobs(tmp_path):
     assert means[0].keys() == means[1].keys() and len(means[0]) == 2
     for pid in means[0]:
         assert abs(means[0][pid] - means[1][pid]) <= 1e-6 * means[0][pid]
+
+
+EIGEN_CHILD = r"""
+import hashlib, json, trimesh
+from threadpoolctl import threadpool_info
+from eval.shapes import Shape, laplacian_eigen
+from eval.synthetic import make_shape
+verts, faces = make_shape("blob_00")[:2]
+while len(verts) < 4000:  # large enough that BLAS runs the eigen-solver's products on several threads
+    verts, faces = trimesh.remesh.subdivide(verts, faces)
+s = Shape("blob", verts, faces)
+r = laplacian_eigen(s.verts_unit, s.faces, 200, "blob")
+print(json.dumps({"n": len(verts), "blas_threads": max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"),
+                  "evecs": hashlib.sha1(r["evecs"].tobytes()).hexdigest(), "evals": hashlib.sha1(r["evals"].tobytes()).hexdigest()}))
+"""
+
+
+def _eigen_in_child(threads: int) -> dict:
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "OPENBLAS_NUM_THREADS": str(threads),
+           "MKL_NUM_THREADS": str(threads)}
+    out = subprocess.run([sys.executable, "-c", EIGEN_CHILD], capture_output=True, text=True, env=env,
+                         check=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_eigenpairs_are_the_same_whatever_the_process_thread_count():
+    """A shape's cached eigenbasis must not depend on the process that computed it first: with two BLAS
+    threads ARPACK's result differed in the last bits, and the sign rule turned some vectors over."""
+    one, two = _eigen_in_child(1), _eigen_in_child(2)
+    assert one["n"] > 4000 and two["blas_threads"] == 2
+    assert one["evecs"] == two["evecs"] and one["evals"] == two["evals"]
