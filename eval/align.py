@@ -159,8 +159,10 @@ def canonical_frame(points: np.ndarray) -> np.ndarray:
 
 
 def rotated(shape, R: np.ndarray):
-    """A copy of the shape with its centred unit-area vertices rotated; operators are reused (same key)."""
-    out = dataclasses.replace(shape, verts=shape.verts_unit @ R, timings=dict(shape.timings))
+    """A copy of the shape with its centred unit-area vertices rotated; operators are reused (same key),
+    and their seconds are recorded on the shape itself (one timings dict), so that the row counts the
+    eigenpairs a matcher read through the copy."""
+    out = dataclasses.replace(shape, verts=shape.verts_unit @ R, timings=shape.timings)
     out.__dict__["key"] = shape.key  # rotation and the unit-area normalisation leave the spectrum unchanged
     return out
 

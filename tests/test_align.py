@@ -42,6 +42,26 @@ def test_half_turns_are_180_degree_rotations_that_keep_one_axis():
         assert np.allclose(Q @ Q, np.eye(3))
 
 
+def test_a_rotated_copy_reads_its_shapes_eigenpairs_and_records_their_seconds_on_the_shape(tmp_path, monkeypatch):
+    """A matcher given the turned source reads the source's cached eigenpairs; their seconds must reach
+    the row, which reads the pair's own shapes (before, a warm-cache row of a turned pair left them out)."""
+    from eval import cache
+    from eval.align import rotated
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+
+    monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
+    cache.clear_memo()
+    Shape("blob", *make_shape("blob_00")[:2]).spectral(50)  # computed and stored once, as an earlier run would
+    cache.clear_memo()
+    shape = Shape("blob", *make_shape("blob_00")[:2])  # the pair's shape in a later process: a warm cache
+    copy = rotated(shape, _random_rotation(np.random.default_rng(0)))
+    evals, evecs, _ = copy.spectral(50)
+    assert copy.key == shape.key and "spectral_now_s" not in shape.timings
+    assert shape.timings.get("spectral_s", 0.0) > 0.0 and shape.timings["spectral_s"] == copy.timings["spectral_s"]
+    assert np.array_equal(evals, shape.spectral(50)[0])
+
+
 def test_the_fit_scores_best_and_a_turn_worst_through_a_correct_map():
     rng = np.random.default_rng(2)
     x1 = _skewed_cloud(rng, 800)
