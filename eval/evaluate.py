@@ -10,6 +10,7 @@ import time
 import traceback
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import datasets as ds
 from . import store
@@ -31,14 +32,20 @@ def prepare_shape(entry: dict, root, name: str, geodesic: str) -> None:
 
 
 def evaluate_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
-    """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped."""
+    """Claim the pair, run it, release it; a pair another live run holds, or has finished, is skipped.
+
+    The pair runs on one BLAS thread whatever the process has (a `--jobs 1` run has every core, a
+    joblib worker one): numpy's and scipy's solvers round differently on several, and the pose and the
+    fit that follow amplify that into another map (docs/experiments.md s51). A matcher's own threads
+    (`snk`'s `threads`) are torch's and are recorded in its configuration."""
     load_plugins(plan.plugins)
     warm_up(plan.method)
     done = (store.read_row(store.row_path(plan.rdir, pair.id)) or {}).get("status") == "ok"
     if done or not store.claim(plan.rdir, pair.id):  # finished meanwhile, or another live run holds it
         return {"pair_id": pair.id, "status": "elsewhere", "error": None, "mean_error_x100": None}
     try:
-        return score_pair(plan, pair, options)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return score_pair(plan, pair, options)
     finally:
         store.release(plan.rdir, pair.id)
 

@@ -86,3 +86,37 @@ def test_eigenpairs_are_the_same_whatever_the_process_thread_count():
     one, two = _eigen_in_child(1), _eigen_in_child(2)
     assert one["n"] > 4000 and two["blas_threads"] == 2
     assert one["evecs"] == two["evecs"] and one["evals"] == two["evals"]
+
+
+PAIR_THREADS_CHILD = r"""
+import json, sys
+from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_info
+from eval import matchers, store
+from eval.runner import execute, plan_run
+
+def blas_threads():
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+@matchers.register("blas-probe", {}, "test: the BLAS threads a pair runs on")
+def probe(shape1, shape2, cfg):
+    _, p2p_21 = cKDTree(shape1.verts_unit).query(shape2.verts_unit)
+    return {"p2p_21": p2p_21, "info": {"blas_threads": blas_threads()}}
+
+plan = plan_run("synthetic", "blas-probe", pairs=1, out=sys.argv[1])
+execute(plan, jobs=1, progress=False)
+row = store.load_rows(plan.rdir)[0]
+print(json.dumps({"process": blas_threads(), "pair": row["info"]["blas_threads"]}))
+"""
+
+
+def test_a_pair_runs_on_one_blas_thread_whatever_the_process_has(tmp_path):
+    """numpy's and scipy's solvers round differently on several threads, and the pose and fit after them
+    amplify it: from an empty cache, SHREC'19 pair 30/10 gave 6.44 in a two-thread process and 7.57 in a
+    one-thread worker before every pair ran on one BLAS thread."""
+    env = {**os.environ, "OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2", "MKL_NUM_THREADS": "2",
+           "SNK_BENCH_CACHE": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", PAIR_THREADS_CHILD, str(tmp_path / "res")], capture_output=True,
+                         text=True, env=env, check=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen == {"process": 2, "pair": 1}
