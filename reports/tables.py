@@ -174,10 +174,15 @@ def quoted_rows(datasets: set[str] | None = None) -> pd.DataFrame:
     return q[["dataset", "method", "kind", "mean_error_x100"]]
 
 
-def coverage_cell(mean: float, pairs: int, total: int | None) -> str:
-    """A leaderboard cell; a run over part of the split says how many pairs it covers (when that is known)."""
+def coverage_cell(mean: float, pairs: int, total: int | None, failed: int = 0) -> str:
+    """A leaderboard cell; a run over part of the split says how many pairs it covers (when that is known),
+    and a run that reached every pair but stored some as failed says how many."""
     partial = total is not None and not pd.isna(total) and pairs < total
-    return _fmt(float(mean)) + (f" ({pairs}/{int(total)} pairs)" if partial else "")
+    if not partial:
+        return _fmt(float(mean))
+    failed = 0 if failed is None or pd.isna(failed) else int(failed)
+    every = failed and pairs + failed >= total
+    return _fmt(float(mean)) + f" ({pairs}/{int(total)} pairs{f', {failed} failed' if every else ''})"
 
 
 def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False, pairs_of: str | None = None,
@@ -194,8 +199,9 @@ def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False, pai
     entries = runs[[label.split("[")[0] not in ablations for label in runs["method"]]] if len(runs) else runs
     frames = [entries[cols].copy()] if len(entries) else []
     if coverage and frames:
-        frames[0]["mean_error_x100"] = [coverage_cell(m, p, t) for m, p, t in
-                                        zip(entries["mean_error_x100"], entries["pairs"], entries["pairs_total"])]
+        frames[0]["mean_error_x100"] = [coverage_cell(m, p, t, f) for m, p, t, f in
+                                        zip(entries["mean_error_x100"], entries["pairs"], entries["pairs_total"],
+                                            entries["failed"])]
     if with_quoted:
         frames.append(quoted_rows().astype({"mean_error_x100": object}) if coverage else quoted_rows())
     both = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=cols)

@@ -135,6 +135,15 @@ def test_run_report_and_plot_show_one_summary(tmp_path):
         assert reported[theirs] == pytest.approx(printed[ours], rel=1e-9), ours  # JSON keeps 10 digits
 
 
+def test_a_cell_tells_a_partial_run_from_one_that_reached_every_pair_with_failures():
+    from reports.tables import coverage_cell
+
+    assert coverage_cell(17.539, 259, 310, 51) == "17.54 (259/310 pairs, 51 failed)"  # every pair run
+    assert coverage_cell(4.05, 20, 190, 0) == "4.05 (20/190 pairs)"  # a sample
+    assert coverage_cell(4.05, 18, 190, 2) == "4.05 (18/190 pairs)"  # a sample with failures: still partial
+    assert coverage_cell(4.05, 190, 190, 0) == "4.05" and coverage_cell(4.05, 3, None, 1) == "4.05"
+
+
 def test_pair_coverage_is_a_count_of_a_known_total(tiny_dataset, tmp_path, monkeypatch):
     """'2/15' for a run over part of a split (not 2/15.0), the bare count where the total is unknown
     (its dataset is not under the current data root), never 3/nan."""
