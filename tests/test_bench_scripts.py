@@ -1,4 +1,5 @@
-"""The full-run shell scripts call `snk-bench run` once per dataset and method, with the options given."""
+"""The full-run shell scripts call `snk-bench run` once per dataset and method, with the options given;
+the analysis scripts measure what they say."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -42,3 +45,24 @@ def test_full_script_runs_the_sample_first_then_every_pair(tmp_path):
     assert [("--pairs" in c, c[c.index("--dataset") + 1]) for c in runs] == \
         [(True, "faust"), (True, "scape"), (False, "faust"), (False, "scape")]
     assert all(c[-1] in ("--no-plot", "--retry-failed") for c in runs)  # no options given, none passed
+
+
+def test_map_pose_measures_the_start_and_the_maps_pose_against_the_oracle(bench_script):
+    """Through the true map the map's pose is the oracle's, and a start turned 30 degrees is 30 off."""
+    from eval.align import rotation_angle
+
+    angles = bench_script("map_pose").map_pose_angles
+    rng = np.random.default_rng(3)
+    x1 = rng.normal(size=(500, 3)) * [3.0, 1.5, 0.5]
+    c, s = np.cos(np.radians(70)), np.sin(np.radians(70))
+    Q = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    x2 = x1 @ Q  # the source, turned 70 degrees about z; Q.T brings it back
+    idx = np.arange(len(x1))
+    c30, s30 = np.cos(np.radians(30)), np.sin(np.radians(30))
+    start = Q.T @ np.array([[1, 0, 0], [0, c30, -s30], [0, s30, c30]])
+    assert abs(rotation_angle(Q.T.T @ start) - 30.0) < 1e-6
+    a = angles(x1, x2, idx, {"idx1": idx, "idx2": idx}, start)
+    assert a["map"] < 1e-4 and a["trimmed"] < 1e-4
+    assert abs(a["start"] - 30.0) < 1e-4 and abs(a["move"] - 30.0) < 1e-4
+    wrong = angles(x1, x2, rng.permutation(len(x1)), {"idx1": idx, "idx2": idx}, start)  # a random map
+    assert wrong["map"] > 5.0
