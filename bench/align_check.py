@@ -38,7 +38,7 @@ def residual_stats(x2: np.ndarray, x1_mapped: np.ndarray, R: np.ndarray) -> dict
 
 def main() -> None:
     from eval import datasets as ds
-    from eval.align import pose_hypotheses, rigid_rotation, rms_residual, rotated, rotation_angle
+    from eval.align import oracle_rotation, pose_hypotheses, rigid_rotation, rms_residual, rotated, rotation_angle
     from eval.matchers import resolve_config, run_matcher
     from protocols import get_protocol
 
@@ -59,7 +59,7 @@ def main() -> None:
             s1, s2 = rotated(s1, random_rotation(rng)), rotated(s2, random_rotation(rng))
         truth = ds.pair_truth(entry, root, p)
         x1, x2 = s1.verts_unit, s2.verts_unit
-        R_oracle = rigid_rotation(x2[truth["idx2"]], x1[truth["idx1"]])
+        R_oracle = oracle_rotation(x1, x2, truth)
         t0 = time.perf_counter()
         wks = run_matcher("wks", s1, s2, resolve_config("wks"))
         short = wks["arrays"]["p2p_21_refined"]

@@ -55,7 +55,7 @@ def main() -> None:
 
     from baselines.fmaps import p2p_to_fm, zoomout
     from eval import datasets as ds
-    from eval.align import half_turns, rigid_rotation
+    from eval.align import half_turns, oracle_rotation
     from eval.diagnostics import map_diagnostics
     from eval.matchers import resolve_config, run_matcher
     from eval.metrics import pair_errors
@@ -82,7 +82,7 @@ def main() -> None:
         wks = run_matcher("wks", s1, s2, resolve_config("wks"))["p2p_21"]
         zo = run_matcher("zoomout", s1, s2, resolve_config("zoomout"))["p2p_21"]
         x1, x2 = s1.verts_unit, s2.verts_unit
-        R = rigid_rotation(x2[truth["idx2"]], x1[truth["idx1"]]) @ half_turns(x1)["turn0"]
+        R = oracle_rotation(x1, x2, truth) @ half_turns(x1)["turn0"]
         nn = cKDTree(x1).query((x2 - x2.mean(0)) @ R)[1]
         _, evecs1, _ = s1.spectral(128)
         _, evecs2, mass2 = s2.spectral(128)

@@ -23,7 +23,7 @@ import numpy as np
 
 def measure(dataset: str, pairs: int, out: Path) -> list[dict]:
     from eval import datasets as ds
-    from eval.align import align_source, rigid_rotation, rotation_angle
+    from eval.align import align_source, oracle_rotation, rotation_angle
     from protocols import get_protocol
 
     entry, root = get_protocol(dataset), ds.data_root()
@@ -34,7 +34,7 @@ def measure(dataset: str, pairs: int, out: Path) -> list[dict]:
             continue
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
         truth = ds.pair_truth(entry, root, p)
-        R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
+        R_oracle = oracle_rotation(s1.verts_unit, s2.verts_unit, truth)
         t0 = time.perf_counter()
         _, _, info = align_source("auto", s1, s2, truth, prior="upright")
         cands = {k: {"stored": v["degrees_from_stored"], "score": v["score"], "rotation": v["rotation"],

@@ -21,12 +21,12 @@ import numpy as np
 def map_pose_angles(x1: np.ndarray, x2: np.ndarray, p2p_21: np.ndarray, truth: dict, R_start: np.ndarray) -> dict:
     """Degrees between the oracle pose and the start, and the fits through the map (row-vector
     rotations of the source's unit-area vertices x2 onto the target's x1)."""
-    from eval.align import rigid_rotation, rotation_angle, trimmed_rotation
+    from eval.align import oracle_rotation, rigid_rotation, rotation_angle, trimmed_rotation
 
     def apart(A, B):
         return rotation_angle(A.T @ B)
 
-    R_oracle = rigid_rotation(x2[truth["idx2"]], x1[truth["idx1"]])
+    R_oracle = oracle_rotation(x1, x2, truth)
     R_map, R_trim = rigid_rotation(x2, x1[p2p_21]), trimmed_rotation(x2, x1[p2p_21])
     return {"start": apart(R_start, R_oracle), "map": apart(R_map, R_oracle), "trimmed": apart(R_trim, R_oracle),
             "move": apart(R_map, R_start)}

@@ -104,7 +104,7 @@ def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: 
     """One record per pair both runs finished (errors, the zero-shot choice, its angle from the oracle),
     and the zero-shot run's `contest_readoff`."""
     from eval import datasets as ds
-    from eval.align import rigid_rotation
+    from eval.align import oracle_rotation
     from protocols import get_protocol
 
     entry, root = get_protocol(dataset), ds.data_root()
@@ -127,7 +127,7 @@ def measured_pairs(results: Path, oracle_results: Path, dataset: str, zs_label: 
         p = by_id[row["pair_id"]]
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
         truth = ds.pair_truth(entry, root, p)
-        R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
+        R_oracle = oracle_rotation(s1.verts_unit, s2.verts_unit, truth)
         angles = candidate_angles(row, R_oracle)
         closest = min(angles, key=angles.get)
         records.append({"pair": row["pair_id"], "zs": row["mean_error_x100"], "oracle": oracle_err[row["pair_id"]],

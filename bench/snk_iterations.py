@@ -29,7 +29,7 @@ def score(entry, root, pair, shape1, p2p_21, truth) -> float:
 
 def main() -> None:
     from eval import datasets as ds
-    from eval.align import align_source, resolve_prior, rigid_rotation, rotation_angle
+    from eval.align import align_source, oracle_rotation, resolve_prior, rigid_rotation, rotation_angle
     from eval.cli import parse_sets
     from eval.matchers import resolve_config
     from protocols import get_protocol
@@ -74,7 +74,7 @@ def main() -> None:
                 p2p_21, _ = output_map(s1a, s2a, res["c1"], res["c2"], snap["X3"], snap["C12"], cfg)
                 errors[at] = score(entry, root, p, s1, p2p_21, truth)
             # how far a rigid fit on the final map lands from the oracle (would a second pass fix the pose?)
-            R_oracle = rigid_rotation(s2.verts_unit[truth["idx2"]], s1.verts_unit[truth["idx1"]])
+            R_oracle = oracle_rotation(s1.verts_unit, s2.verts_unit, truth)
             R_used = rigid_rotation(s2.verts_unit, s2a.verts_unit) if s1a is s1 else None
             R_refit = rigid_rotation(s2.verts_unit, s1.verts_unit[p2p_21])
             info = res["fit"]["info"]

@@ -75,6 +75,12 @@ def rigid_rotation(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None 
     return U @ np.diag([1.0, 1.0, d]) @ Vt
 
 
+def oracle_rotation(x1: np.ndarray, x2: np.ndarray, truth: dict) -> np.ndarray:
+    """The rigid fit of the source's vertices x2 onto the target's x1 through the ground truth (row
+    vectors): `align=oracle`'s pose, and what the bench scripts measure a pose against."""
+    return rigid_rotation(x2[truth["idx2"]], x1[truth["idx1"]])
+
+
 def trimmed_rotation(src: np.ndarray, dst: np.ndarray, keep: float = 0.5, rounds: int = 5) -> np.ndarray:
     """Rigid fit that refits on the `keep` fraction of correspondences with the smallest residuals."""
     R = rigid_rotation(src, dst)
@@ -187,7 +193,7 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     if mode == "none":
         return shape1, shape2, {"align": "none"}
     if mode == "oracle":
-        R = rigid_rotation(shape2.verts_unit[truth["idx2"]], shape1.verts_unit[truth["idx1"]])
+        R = oracle_rotation(shape1.verts_unit, shape2.verts_unit, truth)
         return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist()}
     if mode not in WKS_MODES:
         raise ValueError(f"unknown alignment {mode!r}; choose from {', '.join(ALIGN_MODES)}")
