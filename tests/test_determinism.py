@@ -26,11 +26,17 @@ print(json.dumps({"threads_after": torch.get_num_threads(), "curve": fit["info"]
 """
 
 
-def _fit_in_child(threads: int) -> dict:
-    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
-    out = subprocess.run([sys.executable, "-c", CHILD, str(threads)], capture_output=True, text=True, env=env,
-                         check=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+def _in_child(script: str, threads: int, *args: str, **env: str) -> dict:
+    """The last JSON line the script prints, run in a fresh process whose thread pools start at `threads`."""
+    counts = {name: str(threads) for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True,
+                         env={**os.environ, **counts, **env}, check=True,
+                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _fit_in_child(threads: int) -> dict:
+    return _in_child(CHILD, threads, str(threads))
 
 
 def test_a_fit_is_the_same_on_one_and_on_two_threads():
@@ -72,18 +78,10 @@ print(json.dumps({"n": len(verts), "blas_threads": max(i["num_threads"] for i in
 """
 
 
-def _eigen_in_child(threads: int) -> dict:
-    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "OPENBLAS_NUM_THREADS": str(threads),
-           "MKL_NUM_THREADS": str(threads)}
-    out = subprocess.run([sys.executable, "-c", EIGEN_CHILD], capture_output=True, text=True, env=env,
-                         check=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
 def test_eigenpairs_are_the_same_whatever_the_process_thread_count():
     """A shape's cached eigenbasis must not depend on the process that computed it first: with two BLAS
     threads ARPACK's result differed in the last bits, and the sign rule turned some vectors over."""
-    one, two = _eigen_in_child(1), _eigen_in_child(2)
+    one, two = _in_child(EIGEN_CHILD, 1), _in_child(EIGEN_CHILD, 2)
     assert one["n"] > 4000 and two["blas_threads"] == 2
     assert one["evecs"] == two["evecs"] and one["evals"] == two["evals"]
 
@@ -114,9 +112,5 @@ def test_a_pair_runs_on_one_blas_thread_whatever_the_process_has(tmp_path):
     """numpy's and scipy's solvers round differently on several threads, and the pose and fit after them
     amplify it: from an empty cache, SHREC'19 pair 30/10 gave 6.44 in a two-thread process and 7.57 in a
     one-thread worker before every pair ran on one BLAS thread."""
-    env = {**os.environ, "OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2", "MKL_NUM_THREADS": "2",
-           "SNK_BENCH_CACHE": str(tmp_path / "cache")}
-    out = subprocess.run([sys.executable, "-c", PAIR_THREADS_CHILD, str(tmp_path / "res")], capture_output=True,
-                         text=True, env=env, check=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    seen = _in_child(PAIR_THREADS_CHILD, 2, str(tmp_path / "res"), SNK_BENCH_CACHE=str(tmp_path / "cache"))
     assert seen == {"process": 2, "pair": 1}
