@@ -197,6 +197,8 @@ def leaderboard(out: Path, with_quoted: bool = True, coverage: bool = False, pai
     cols = ["dataset", "method", "kind", "mean_error_x100"]
     ablations = ablation_bases()
     entries = runs[[label.split("[")[0] not in ablations for label in runs["method"]]] if len(runs) else runs
+    if len(entries):  # the cell of a label is its largest run (the pivot keeps the first), as the curves are
+        entries = entries.sort_values("pairs", ascending=False, kind="stable")
     frames = [entries[cols].copy()] if len(entries) else []
     if coverage and frames:
         frames[0]["mean_error_x100"] = [coverage_cell(m, p, t, f) for m, p, t, f in

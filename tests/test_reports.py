@@ -292,3 +292,21 @@ def test_leaderboard_only_curves_keep_the_largest_run_of_each_label_and_no_ablat
     assert sorted((label, s["pairs_ok"]) for label, s in every) == [("nn-xyz", 1), ("nn-xyz", 3), ("nn-xyz-again", 2)]
     board = stored_curves(tmp_path, leaderboard_only=True)["synthetic"]
     assert [(label, s["pairs_ok"]) for label, s in board] == [("nn-xyz", 3)]
+
+
+def test_the_leaderboard_shows_the_largest_run_of_a_label_whatever_the_order_runs_are_read(tmp_path):
+    """A sample shipped beside the full run of its label (export --beside) must not take the full run's
+    cell, wherever it sorts; the curves keep the same run (stored_curves, leaderboard_only)."""
+    import shutil
+
+    from reports.tables import leaderboard
+
+    full = plan_run("synthetic", "nn-xyz", pairs=3, out=tmp_path)
+    execute(full, progress=False)
+    sample = full.rdir.parent / "0000000000"  # read before the full run
+    shutil.copytree(full.rdir, sample)
+    for f in sorted((sample / "pairs").glob("*.json"))[1:]:
+        f.unlink()
+    wide, runs = leaderboard(tmp_path, with_quoted=False)
+    assert sorted(runs["pairs"]) == [1, 3] and runs["mean_error_x100"].nunique() == 2
+    assert wide.loc[wide["method"] == "nn-xyz", "synthetic"].item() == runs.loc[runs["pairs"] == 3, "mean_error_x100"].item()
