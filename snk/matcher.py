@@ -33,6 +33,7 @@ SNK_DEFAULTS = {
     "dropout": True, "features": "xyz", "encoder": "diffusionnet", "decoder": "prism", "recon_loss": "mse",
     "output_start": "nn", "zoomout_final": 128, "zoomout_samples": 0,
     "device": "cpu", "dtype": "float32", "threads": 1, "align": "protocol", "align_prior": "protocol", "pose_contest": DEFAULT_POSE_CONTEST,
+    "pose_lr": 0.0,
 }
 
 # The paper's ablations (supplementary table 2), each one flag away from the default `snk`.
@@ -227,11 +228,11 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
 # Runs stored before `zoomout_samples` existed ran their final ZoomOut on every vertex, before
 # `decoder_mlp` the public decoder's 512-wide MLP, and before `restart_pick` chose restarts by loss.
 RESTARTS_BEFORE = {"restart_pick": "objective", "restart_above": 0.0}
-BEFORE_OPTION = {"zoomout_samples": 0, "decoder_mlp": 512, **RESTARTS_BEFORE}
+BEFORE_OPTION = {"zoomout_samples": 0, "decoder_mlp": 512, "pose_lr": 0.0, **RESTARTS_BEFORE}
 register("snk", FAST_DEFAULTS, "SNK zero-shot matcher, fast mode: narrower networks fitted on ~300-vertex copies, "
          "final ZoomOut on 2000 points a shape", before_option=BEFORE_OPTION, warmup=warm_optimiser_import)(match_snk)
 register("snk-faithful", SNK_DEFAULTS, "SNK as the paper runs it: full resolution, 1000 iterations, early stop 100",
-         before_option={"decoder_mlp": 512, **RESTARTS_BEFORE}, warmup=warm_optimiser_import)(match_snk)
+         before_option={"decoder_mlp": 512, "pose_lr": 0.0, **RESTARTS_BEFORE}, warmup=warm_optimiser_import)(match_snk)
 for _name, (_over, _desc) in ABLATIONS.items():  # on the default (fast) mode; coarse_verts=0: full resolution
     register(_name, {**FAST_DEFAULTS, **_over}, _desc, before_option=BEFORE_OPTION, warmup=warm_optimiser_import,
              ablation_of="snk")(match_snk)

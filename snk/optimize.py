@@ -74,6 +74,25 @@ class SNKNets(nn.Module):
                                         cfg.get("decoder_mlp", 512))
         else:
             self.decoder = OffsetDecoder(cfg["decoder"], cfg["latent_dim"], cfg["decoder_width"], nb, drop)
+        if float(cfg.get("pose_lr", 0.0)):
+            self.pose = nn.Parameter(torch.zeros(3))  # the source's rigid turn, axis times angle
+
+
+def skew(w: torch.Tensor) -> torch.Tensor:
+    z = torch.zeros((), dtype=w.dtype, device=w.device)
+    return torch.stack([torch.stack([z, -w[2], w[1]]), torch.stack([w[2], z, -w[0]]), torch.stack([-w[1], w[0], z])])
+
+
+def posed_source(nets: SNKNets, s2: dict, cfg: dict) -> tuple[dict, torch.Tensor | None]:
+    """The source under the fit's own rigid turn Q (`pose_lr` > 0; None where off): xyz, normals and an
+    xyz input turned about the centroid, so the fit can move a start that is some way off the right pose."""
+    if not hasattr(nets, "pose"):
+        return s2, None
+    Q = torch.linalg.matrix_exp(skew(nets.pose))
+    out = {**s2, "xyz": s2["xyz"] @ Q, "normals": s2["normals"] @ Q}
+    if cfg["features"] == "xyz":
+        out["input"] = s2["input"] @ Q
+    return out, Q
 
 
 class Timers(dict):
@@ -111,6 +130,7 @@ def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=None) -> tuple[t
     k, tau, sim, red = cfg["k"], cfg["tau"], cfg["similarity"], cfg["reduction"]
     if timer is None:  # not `timer or ...`: a fresh Timers is an empty dict, hence falsy
         timer = Timers("cpu")
+    s2, Q = posed_source(nets, s2, cfg)
     with timer("feature nets"):
         if cfg["features"] == "free":
             F1, F2 = nets.free1, nets.free2
@@ -150,7 +170,7 @@ def forward(nets: SNKNets, s1: dict, s2: dict, cfg: dict, timer=None) -> tuple[t
         if cfg["w_arap"]:
             terms["arap"] = arap_energy(s2["xyz"], X3, s2["ring"])
     total = sum(cfg[f"w_{name}"] * value for name, value in terms.items())
-    return total, terms, {"X3": X3, "C12": C12, "C21": C21}
+    return total, terms, {"X3": X3, "C12": C12, "C21": C21, "Q": Q}
 
 
 def adam(params: list, lr: float, device: torch.device) -> torch.optim.Adam:
@@ -160,6 +180,18 @@ def adam(params: list, lr: float, device: torch.device) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, fused=device.type in ("cpu", "cuda"))
     except (RuntimeError, TypeError, ValueError):
         return torch.optim.Adam(params, lr=lr)
+
+
+def pose_record(Q: np.ndarray) -> dict:
+    """The fit's own rigid turn at its best iteration (row vectors: the source is x @ Q), and its angle."""
+    angle = np.degrees(np.arccos(np.clip((np.trace(Q) - 1) / 2, -1.0, 1.0)))
+    return {"pose_rotation": np.asarray(Q, dtype=float).tolist(), "pose_turn_deg": float(angle)}
+
+
+def param_groups(nets: SNKNets, cfg: dict) -> list:
+    """The networks at the fit's learning rate; the source's rigid turn, where on, at `pose_lr`."""
+    rest = [p for name, p in nets.named_parameters() if name != "pose"]
+    return [{"params": rest}] + ([{"params": [nets.pose], "lr": float(cfg["pose_lr"])}] if hasattr(nets, "pose") else [])
 
 
 def warm_optimiser_import() -> None:
@@ -208,7 +240,7 @@ def _fit_pair(shape1, shape2, cfg, progress, timers, checkpoint, checkpoint_ever
     s1, s2 = shape_tensors(shape1, cfg, device, dtype), shape_tensors(shape2, cfg, device, dtype)
     nets = SNKNets(cfg, s1["input"].shape[1], len(s1["xyz"]), len(s2["xyz"])).to(device=device, dtype=dtype)
     nets.train()
-    opt = adam(list(nets.parameters()), cfg["lr"], device)
+    opt = adam(param_groups(nets, cfg), cfg["lr"], device)
     setup_s = time.perf_counter() - t0
     if progress is None:
         progress = os.environ.get("SNK_BENCH_QUIET") != "1"
@@ -249,6 +281,8 @@ def _fit_pair(shape1, shape2, cfg, progress, timers, checkpoint, checkpoint_ever
         if value < state["best"]["loss"]:
             state["best"] = {"loss": value, "iteration": it, "X3": out["X3"].detach().cpu().numpy(),
                              "C12": out["C12"].detach().cpu().numpy()}
+            if out["Q"] is not None:
+                state["best"]["pose_rotation"] = out["Q"].detach().cpu().numpy()
             state["since_best"] = 0
         else:
             state["since_best"] += 1
@@ -272,6 +306,7 @@ def _fit_pair(shape1, shape2, cfg, progress, timers, checkpoint, checkpoint_ever
     info = {"iterations": iterations, "best_iteration": best["iteration"], "best_loss": best["loss"],
             "seconds_per_iteration": loop_s / max(iterations, 1), "setup_s": setup_s, "loop_s": loop_s,
             "device": str(device), "threads": torch.get_num_threads(),
+            **(pose_record(best["pose_rotation"]) if "pose_rotation" in best else {}),
             "stage_s": {k: round(v, 3) for k, v in timer.items()},  # this process's iterations only
             "loss_curve": {k: v for k, v in curves.items() if any(x is not None for x in v)}}
     if device.type == "cuda":

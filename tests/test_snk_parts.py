@@ -219,3 +219,23 @@ def test_shape_tensors_copy_read_only_eigenpairs(blob):
         t = shape_tensors(arrays, cfg, "cpu", torch.float64)
     t["evecs"][0, 0] += 1.0
     assert t["evecs"][0, 0] != arrays["evecs"][0, 0]
+
+
+def test_the_fits_own_turn_undoes_a_turned_start():
+    """`pose_lr`: a source turned by 30 degrees about y against a copy of itself is turned back by the
+    fit's own rotation, about that axis; an unturned source stays near the identity. Measured at 60
+    iterations on 200-vertex copies: 23.7 and 4.0 degrees."""
+    from eval.align import rotated, rotation_angle
+    from eval.matchers import resolve_config
+    from snk.matcher import fit_copies
+
+    a = np.deg2rad(30.0)
+    Ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    s = Shape("blob_00", *make_shape("blob_00")[:2])
+    cfg = resolve_config("snk", {"iterations": 60, "coarse_verts": 200, "pose_lr": 0.02, "align": "none"})
+    turned = fit_copies(s, rotated(s, Ry), cfg)["fit"]["info"]
+    still = fit_copies(s, s, cfg)["fit"]["info"]
+    Q = np.array(turned["pose_rotation"])
+    assert rotation_angle(Ry @ Q) < 12.0 and turned["pose_turn_deg"] > 15.0  # back towards the copy
+    assert still["pose_turn_deg"] < 10.0
+    assert "pose_rotation" not in fit_copies(s, s, {**cfg, "pose_lr": 0.0, "iterations": 2})["fit"]["info"]
