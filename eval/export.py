@@ -31,9 +31,26 @@ def is_shipped(folder: Path) -> bool:
     return (Path(folder) / RUNS_FILE).is_file()
 
 
+LIBRARIES = ("torch", "torch-cpu-capability", "numpy", "scipy", "potpourri3d", "trimesh", "python")
+
+
+def libraries(versions: dict) -> str | None:
+    """The numeric libraries a row ran with, as one field ("torch=2.13.0+cpu numpy=..."): a fit moves
+    with their builds as with the processor, so a shipped row says which it had."""
+    have = [f"{k}={versions[k]}" for k in LIBRARIES if versions.get(k)]
+    return " ".join(have) or None
+
+
+def library_versions(text) -> dict:
+    """`libraries` read back into versions entries."""
+    if not isinstance(text, str):
+        return {}
+    return dict(item.split("=", 1) for item in text.split() if "=" in item)
+
+
 def pair_record(run_path: str, row: dict) -> dict:
     """One row as shipped: the figures, the seconds split, memory, diagnostics, seed, commit, processor,
-    pose choice."""
+    libraries, pose choice."""
     rec = {"run": run_path, "pair_id": row["pair_id"], "status": row.get("status"),
            "error": (row.get("error") or "")[:200]}
     rec.update({k: row.get(k) for k in FIGURES})
@@ -42,7 +59,8 @@ def pair_record(run_path: str, row: dict) -> dict:
     rec.update({"peak_rss_mb": row.get("peak_rss_mb"), "seed": row.get("seed"),
                 "commit": (row.get("versions") or {}).get("snk-bench-commit"),
                 "cpu": (row.get("versions") or {}).get("cpu"),
-                "align_choice": (row.get("info") or {}).get("align_choice")})
+                "align_choice": (row.get("info") or {}).get("align_choice"),
+                "libraries": libraries(row.get("versions") or {})})
     return rec
 
 
@@ -103,7 +121,8 @@ def _row(rec: dict) -> dict:
     row["timings"] = {k: val(k) for k in TIMINGS}
     row["diagnostics"] = {k: val(k) for k in DIAGNOSTICS}
     row.update({"peak_rss_mb": val("peak_rss_mb"), "seed": val("seed"),
-                "versions": {"snk-bench-commit": val("commit"), "cpu": val("cpu")}, "info": {"align_choice": val("align_choice")}})
+                "versions": {"snk-bench-commit": val("commit"), "cpu": val("cpu"), **library_versions(val("libraries"))},
+                "info": {"align_choice": val("align_choice")}})
     return row
 
 

@@ -3,6 +3,7 @@ docs/results.md's tables are exactly what `snk-bench report` makes of the reposi
 
 from __future__ import annotations
 
+import platform
 import re
 from pathlib import Path
 
@@ -40,6 +41,10 @@ def test_an_export_gives_the_same_tables_as_its_results_folder(default_results, 
 
     back = [row for *_, rows, _ in read_shipped(shipped) for row in rows]
     assert len(back) == 19 and {row["versions"]["cpu"] for row in back} == {processor()}  # where each ran
+    import numpy
+
+    assert {row["versions"].get("numpy") for row in back} == {numpy.__version__}  # and with which libraries
+    assert {row["versions"].get("python") for row in back} == {platform.python_version()}
 
     wide_a, runs_a = leaderboard(res, with_quoted=False)
     wide_b, runs_b = leaderboard(shipped, with_quoted=False)
