@@ -184,8 +184,9 @@ def adam(params: list, lr: float, device: torch.device) -> torch.optim.Adam:
 
 def pose_record(Q: np.ndarray) -> dict:
     """The fit's own rigid turn at its best iteration (row vectors: the source is x @ Q), and its angle."""
-    angle = np.degrees(np.arccos(np.clip((np.trace(Q) - 1) / 2, -1.0, 1.0)))
-    return {"pose_rotation": np.asarray(Q, dtype=float).tolist(), "pose_turn_deg": float(angle)}
+    from eval.align import rotation_angle
+
+    return {"pose_rotation": np.asarray(Q, dtype=float).tolist(), "pose_turn_deg": rotation_angle(Q)}
 
 
 def param_groups(nets: SNKNets, cfg: dict) -> list:
