@@ -66,3 +66,25 @@ def test_map_pose_measures_the_start_and_the_maps_pose_against_the_oracle(bench_
     assert abs(a["start"] - 30.0) < 1e-4 and abs(a["move"] - 30.0) < 1e-4
     wrong = angles(x1, x2, rng.permutation(len(x1)), {"idx1": idx, "idx2": idx}, start)  # a random map
     assert wrong["map"] > 5.0
+
+
+def test_turned_start_is_the_oracle_pose_turned_about_the_targets_long_axis(bench_script):
+    """Through the true map, the start is exactly THETA degrees from the oracle pose, about the
+    direction in which the target is longest, which the turn leaves in place."""
+    from eval.align import oracle_rotation, rotation_angle
+
+    mod = bench_script("turned_start")
+    rng = np.random.default_rng(5)
+    x1 = rng.normal(size=(400, 3)) * [0.4, 3.0, 1.0]  # longest along y
+    c, s = np.cos(np.radians(50)), np.sin(np.radians(50))
+    x2 = x1 @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    idx = np.arange(len(x1))
+    truth = {"idx1": idx, "idx2": idx}
+    R0 = oracle_rotation(x1, x2, truth)
+    assert np.abs(abs(mod.long_axis(x1) @ [0, 1, 0]) - 1) < 1e-2
+    for theta in (0.0, 40.0, 100.0):
+        R = mod.turned_start(x1, x2, truth, theta)
+        assert abs(rotation_angle(R0.T @ R) - theta) < 1e-4  # arccos near 1: 3e-6 at 0
+        T = R0.T @ R
+        assert np.allclose(mod.long_axis(x1) @ T, mod.long_axis(x1), atol=1e-9)  # the axis stays
+    assert np.allclose(x2 @ mod.turned_start(x1, x2, truth, 0.0), x1, atol=1e-9)  # no turn: the oracle pose
