@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from .provenance import PACKAGES
+
 RUNS_FILE, PAIRS_FILE = "runs.jsonl", "pairs.csv.gz"
 TIMINGS = ("load_s", "preprocess_s", "match_s", "total_s", "eval_s")
 DIAGNOSTICS = ("orientation", "distortion")
@@ -31,7 +33,9 @@ def is_shipped(folder: Path) -> bool:
     return (Path(folder) / RUNS_FILE).is_file()
 
 
-LIBRARIES = ("torch", "torch-cpu-capability", "numpy", "scipy", "potpourri3d", "trimesh", "python")
+# What `provenance.versions` records of the libraries and the interpreter (this package's own commit is
+# shipped apart, as `commit`).
+LIBRARIES = (*(p for p in PACKAGES if p != "snk-bench"), "torch-cpu-capability", "python")
 
 
 def libraries(versions: dict) -> str | None:

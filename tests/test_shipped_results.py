@@ -41,9 +41,7 @@ def test_an_export_gives_the_same_tables_as_its_results_folder(default_results, 
 
     back = [row for *_, rows, _ in read_shipped(shipped) for row in rows]
     assert len(back) == 19 and {row["versions"]["cpu"] for row in back} == {processor()}  # where each ran
-    import numpy
-
-    assert {row["versions"].get("numpy") for row in back} == {numpy.__version__}  # and with which libraries
+    assert {row["versions"].get("numpy") for row in back} == {np.__version__}  # and with which libraries
     assert {row["versions"].get("python") for row in back} == {platform.python_version()}
 
     wide_a, runs_a = leaderboard(res, with_quoted=False)
