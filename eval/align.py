@@ -184,11 +184,13 @@ def resolve_prior(prior: str, entry: dict) -> str:
 
 
 def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
-                 contest: str = DEFAULT_POSE_CONTEST) -> tuple[object, object, dict]:
+                 contest: str = DEFAULT_POSE_CONTEST, sync: dict | None = None) -> tuple[object, object, dict]:
     """(shape 1, shape 2) as the matcher should see them, and what to record (candidates, scores, choice).
 
     Only `auto` without a prior touches shape 1: the pair is turned into the target's canonical frame,
-    so that what the matcher sees does not depend on how the data happen to be rotated.
+    so that what the matcher sees does not depend on how the data happen to be rotated. With `sync`
+    (eval.pose_sync.synchronise_collection over the split), a choice the collection overrides is replaced
+    by the collection's candidate, and no contest starts.
     """
     if mode == "none":
         return shape1, shape2, {"align": "none"}
@@ -197,27 +199,47 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
         return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist()}
     if mode not in WKS_MODES:
         raise ValueError(f"unknown alignment {mode!r}; choose from {', '.join(ALIGN_MODES)}")
+    if mode == "wks":
+        from .matchers import resolve_config, run_matcher
+
+        out = run_matcher("wks", shape1, shape2, resolve_config("wks", ALIGN_WKS))
+        R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[out["p2p_21"]])
+        return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
+                                            "align_map": dict(out.get("info", {}))}
+    info = auto_hypotheses(shape1, shape2, prior, contest)
+    if sync is not None:
+        from .pose_sync import sync_override
+
+        rotations = {name: c["rotation"] for name, c in info["align_candidates"].items()}
+        verdict = sync_override(shape2.name, shape1.name, rotations, info["align_choice"], sync)
+        if verdict is not None:
+            info["align_sync"] = verdict
+            if verdict["applied"]:
+                name = verdict["collection_choice"]
+                info.update({"align_choice": name, "align_rotation": rotations[name], "align_contest": []})
+    return (*pose_shapes(shape1, shape2, info, info["align_choice"]), info)
+
+
+def auto_hypotheses(shape1, shape2, prior: str = "none", contest: str = DEFAULT_POSE_CONTEST) -> dict:
+    """`auto`'s record of one pair, before any synchronisation: every hypothesis with its score, its
+    angle from the stored pose and its rotation, the rule's choice and the contest it leaves."""
     from .matchers import resolve_config, run_matcher
 
     out = run_matcher("wks", shape1, shape2, resolve_config("wks", ALIGN_WKS))
     x1, x2 = shape1.verts_unit, shape2.verts_unit
-    if mode == "wks":
-        R = trimmed_rotation(x2, x1[out["p2p_21"]])
-        return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
-                                            "align_map": dict(out.get("info", {}))}
     direct = out.get("arrays", {}).get("p2p_21_refined", out["p2p_21"])
     cands = pose_hypotheses(x1, x2, direct, out["p2p_21"])
     scores = {name: rms_residual(x2, x1[direct], R) for name, R in cands.items()}
     angles = {name: rotation_angle(Rc) for name, Rc in cands.items()}
     choice, contest = choose_pose(scores, prior, angles, contest)
-    info = {"align": mode, "align_prior": prior, "align_choice": choice, "align_rotation": cands[choice].tolist(),
+    info = {"align": "auto", "align_prior": prior, "align_choice": choice, "align_rotation": cands[choice].tolist(),
             "align_candidates": {name: {"score": scores[name], "degrees_from_stored": angles[name],
                                         "rotation": Rc.tolist()} for name, Rc in cands.items()},
             "align_contest": contest,
             "align_map": dict(out.get("info", {}))}
     if prior == "none":
         info["align_target_rotation"] = canonical_frame(x1).tolist()
-    return (*pose_shapes(shape1, shape2, info, choice), info)
+    return info
 
 
 def pose_shapes(shape1, shape2, info: dict, name: str) -> tuple[object, object]:

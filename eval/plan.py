@@ -14,6 +14,7 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, WKS_MODES,
                     contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
+from .pose_sync import DEFAULT_POSE_SYNC, POSE_SYNC_MODES, SYNC_RULE
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,7 @@ class RunPlan:
     notes: list = field(default_factory=list)
     options: RunOptions = field(default_factory=RunOptions)
     plugins: list = field(default_factory=plugin_entries)  # loaded in every worker, which may predate the variable
+    pose_sync: dict | None = None  # the split's pose synchronisation (eval.runner.collection_sync), once computed
 
 
 def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | None = None,
@@ -68,6 +70,9 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
         cfg.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
+        cfg.setdefault("pose_sync", DEFAULT_POSE_SYNC)
+        if cfg["pose_sync"] not in POSE_SYNC_MODES:
+            raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")
         if contests_possible(cfg["align_prior"], cfg["pose_contest"]):
             cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
         if cfg.get("contest_pick", DEFAULT_CONTEST_PICK) not in CONTEST_PICKS:
@@ -91,6 +96,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
             "ground_truth": entry["ground_truth"]["kind"]}
     if cfg.get("align") in ALIGN_RULES:
         spec["align_rule"] = ALIGN_RULES[cfg["align"]]
+    if cfg.get("pose_sync") == "on":
+        spec["pose_sync_rule"] = SYNC_RULE
     helpers = helper_configs(cfg)
     if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
         spec["helpers"] = helpers

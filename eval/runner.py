@@ -7,9 +7,14 @@ parallel backend from eval.backends; `execute` runs the unfinished pairs and sum
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
+import time
 
-from . import store
+import numpy as np
+
+from . import datasets as ds
+from . import pose_sync, store
 from .backends import parallel_backend
 from .evaluate import evaluate_pair, prepare_shape
 from .metrics import summarise_run
@@ -29,8 +34,43 @@ def execute(plan: RunPlan, **changes) -> dict:
     todo = [p for p in plan.pairs if p.id not in done]
     if todo:
         with parallel_backend(options.backend, options.scheduler, options.workers):
+            if plan.cfg.get("align") == "auto" and plan.cfg.get("pose_sync") == "on":
+                plan.pose_sync = collection_sync(plan, options)
             _run_pairs(plan, todo, options)
     return summarise(plan)
+
+
+def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
+    """The split's pose synchronisation (eval.pose_sync), stored beside the rows as `pose_sync.json` and
+    read back from there on a resumed run; the pairs' hypotheses are cached, so each pair's own
+    alignment later reads its map instead of redoing it."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    path = plan.rdir / "pose_sync.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    t0 = time.perf_counter()
+    graph = pose_sync.graph_pairs(ds.all_pairs(plan.entry, plan.root, plan.spec["split"])[0])
+    prior, contest = plan.cfg["align_prior"], plan.cfg["pose_contest"]
+    n_jobs = -1 if options.backend != "local" else max(1, min(options.jobs, len(graph)))
+    tasks = (delayed(pose_sync.pair_record)(plan.entry, plan.root, p, prior, contest) for p in graph)
+    records, failed = {}, {}
+    with tqdm(total=len(graph), desc=f"{plan.entry['name']}: pose synchronisation", unit="pair",
+              disable=not options.progress, file=sys.stderr, dynamic_ncols=True) as bar:
+        for rec in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks):
+            bar.update()
+            if "error" in rec:
+                failed[rec["pair"]] = rec["error"]
+            else:
+                records[rec["pair"]] = rec
+    sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}}
+    out = {"rule": pose_sync.SYNC_RULE, "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
+           "seconds": time.perf_counter() - t0, "failed": failed,
+           "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
+           "agreement": sync["agreement"], "choices": {p: r["choice"] for p, r in sorted(records.items())}}
+    path.write_text(json.dumps(out, indent=1))
+    return out
 
 
 def _run_pairs(plan: RunPlan, todo: list, options: RunOptions) -> None:

@@ -12,6 +12,7 @@ from eval import store
 from eval.align import CONTEST_PICK_BEFORE, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, contests_possible, resolve_prior
 from eval.matchers import available, get_matcher
 from eval.metrics import summarise_run
+from eval.pose_sync import DEFAULT_POSE_SYNC, POSE_SYNC_BEFORE
 from protocols import ABLATIONS_QUOTED, LATER, PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
@@ -24,7 +25,8 @@ def run_label(spec: dict) -> str:
     An `align_prior` the harness resolved from the default (`protocol`: upright or none, by dataset), and
     the default `pose_contest` and `contest_pick`, are not choices and are not shown: `snk` on FAUST_r is
     labelled `snk`. A zero-shot run from before `contest_pick`, on data where a contest can start, settled
-    its contests by the objective and is labelled so.
+    its contests by the objective and is labelled so; one from before `pose_sync` is labelled
+    `pose_sync=off`.
     """
     if spec["method"] == "imported":  # maps made elsewhere: the name they were scored under
         return f"{spec['config'].get('name') or 'maps'} (imported)"
@@ -40,6 +42,8 @@ def run_label(spec: dict) -> str:
         except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
             pass
         defaults.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
+        defaults.setdefault("pose_sync", DEFAULT_POSE_SYNC)
+        config.setdefault("pose_sync", POSE_SYNC_BEFORE)
         if contests_possible(config.get("align_prior", "none"), config.get("pose_contest", DEFAULT_POSE_CONTEST)):
             defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
             config.setdefault("contest_pick", CONTEST_PICK_BEFORE)

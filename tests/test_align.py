@@ -263,7 +263,8 @@ def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(dat
     """FAUST_r training pair 054/058 is stored 96 degrees from the oracle pose and its rigid fit 3 degrees
     from it, so the default rule contests them. Run end to end with a nearest-neighbour matcher that
     reports an objective: the row keeps the hypothesis whose map is best oriented, and records each
-    hypothesis's objective, diagnostics and (scored after the choice) error."""
+    hypothesis's objective, diagnostics and (scored after the choice) error. (The pair's own rule: the
+    collection's synchronisation, over the training split, is off.)"""
     from scipy.spatial import cKDTree
 
     from eval import store
@@ -278,7 +279,8 @@ def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(dat
     try:
         rows = {}
         for pick in ("orientation", "objective"):
-            plan = plan_run("faust", "test-contest-xyz", {"contest_pick": pick}, pair="tr_reg_054,tr_reg_058",
+            plan = plan_run("faust", "test-contest-xyz", {"contest_pick": pick, "pose_sync": "off"},
+                            pair="tr_reg_054,tr_reg_058",
                             split="train", out=tmp_path, data_root=str(data_root))
             execute(plan, progress=False)
             rows[pick] = store.load_rows(plan.rdir)[0]

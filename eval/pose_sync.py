@@ -1,0 +1,126 @@
+"""Pose synchronisation over a collection: one rotation a shape, read from every pair's pose choice.
+
+`align=auto` chooses a pair's pose from that pair alone, and a choice that is wrong (a descriptor map
+wrong on much of the body, or a shape stored turned) leaves the fit no way back. The pairs of a dataset
+share their shapes, so their choices must agree: source s onto target t is A_s A_t^T for one rotation
+A a shape. The rotations are fitted to every pair's choice of the split's pair graph (spectral
+synchronisation, then rounds that keep each pair's candidate closest to what the shapes imply), and a
+pair whose own choice lies far from what the collection says, while both of its shapes agree with most
+of their other pairs, takes the candidate the collection points to. No ground truth is involved, and
+a pair's record does not depend on which pairs a run evaluates (the graph is the split's, not the run's).
+Measured on training pairs in docs/experiments.md (section 57).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+POSE_SYNC_MODES = ("on", "off")
+DEFAULT_POSE_SYNC = "on"
+POSE_SYNC_BEFORE = "off"  # what runs stored before the option ran with
+SYNC_FAR_DEG = 45.0  # a pair's choice this far from the collection's candidate is overridden ...
+SYNC_MIN_AGREEMENT = 0.5  # ... when both shapes agree with at least this share of their pairs
+SYNC_INLIER_DEG = 30.0  # a pair agrees with the collection when its choice is this close to it
+SYNC_KEEP_DEG = 45.0  # the rounds refit on pairs whose closest candidate is this close
+SYNC_MAX_PAIRS = 400  # larger splits synchronise over a seeded sample of this many pairs
+SYNC_RULE = (f"spectral rotation synchronisation over the split's pairs (at most {SYNC_MAX_PAIRS}); a choice over "
+             f"{SYNC_FAR_DEG:g} degrees from the collection's candidate is replaced where both shapes agree with "
+             f">= {SYNC_MIN_AGREEMENT:g} of their pairs (within {SYNC_INLIER_DEG:g} degrees)")
+
+
+def angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Degrees between two rotations."""
+    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def nearest_rotation(M: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(M)
+    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+
+
+def synchronise(n: int, edges: list[tuple[int, int, np.ndarray, float]]) -> list[np.ndarray]:
+    """One rotation A_i a shape with R ~ A_s A_t^T on each edge (source s, target t, R, weight): the top
+    three eigenvectors of the weighted block matrix of the edges, each block projected onto the rotations.
+    The answer is defined up to one rotation of all shapes, which no relative rotation sees."""
+    M = np.zeros((3 * n, 3 * n))
+    degree = np.zeros(n)
+    for s, t, R, w in edges:
+        M[3 * s:3 * s + 3, 3 * t:3 * t + 3] += w * R
+        M[3 * t:3 * t + 3, 3 * s:3 * s + 3] += w * R.T
+        degree[[s, t]] += w
+    M += np.kron(np.diag(degree), np.eye(3))
+    V = np.linalg.eigh(M)[1][:, -3:]
+    if sum(np.linalg.det(V[3 * i:3 * i + 3]) for i in range(n)) < 0:  # the eigenvectors' sign is free
+        V[:, 0] *= -1.0
+    return [nearest_rotation(V[3 * i:3 * i + 3]) for i in range(n)]
+
+
+def synchronise_collection(records: dict, rounds: int = 10) -> dict:
+    """{"rotations": {shape: A}, "agreement": {shape: share of its pairs whose own choice lies within
+    SYNC_INLIER_DEG of A_s A_t^T}} from `records` {pair: {"source", "target", "choice", "candidates":
+    {name: rotation}}}: start from every pair's own choice, then refit on the pairs whose closest
+    candidate lies within SYNC_KEEP_DEG of what the shapes imply, with that candidate."""
+    names = sorted({r[k] for r in records.values() for k in ("source", "target")})
+    idx = {name: i for i, name in enumerate(names)}
+    cands = {p: {k: np.asarray(R, float) for k, R in r["candidates"].items()} for p, r in records.items()}
+    pick = {p: r["choice"] for p, r in records.items()}
+    weight = dict.fromkeys(records, 1.0)
+    for _ in range(rounds):
+        A = synchronise(len(names), [(idx[r["source"]], idx[r["target"]], cands[p][pick[p]], weight[p])
+                                     for p, r in records.items()])
+        rel = {p: A[idx[r["source"]]] @ A[idx[r["target"]]].T for p, r in records.items()}
+        new = {p: closest(c, rel[p]) for p, c in cands.items()}
+        weight = {p: float(angle_between(cands[p][new[p]], rel[p]) < SYNC_KEEP_DEG) for p in cands}
+        if new == pick:
+            break
+        pick = new
+    agree: dict = {}
+    for p, r in records.items():
+        ok = angle_between(cands[p][r["choice"]], rel[p]) < SYNC_INLIER_DEG
+        for s in (r["source"], r["target"]):
+            agree.setdefault(s, []).append(ok)
+    return {"rotations": {n: A[i] for n, i in idx.items()},
+            "agreement": {s: float(np.mean(v)) for s, v in agree.items()}}
+
+
+def closest(candidates: dict, R: np.ndarray) -> str:
+    """The name of the candidate rotation closest to R."""
+    return min(candidates, key=lambda k: angle_between(np.asarray(candidates[k], float), R))
+
+
+def sync_override(source: str, target: str, candidates: dict, choice: str, sync: dict) -> dict | None:
+    """What the collection (synchronise_collection) says of one pair's pose: its candidate closest to
+    A_s A_t^T, how far that is from the pair's own choice, the shapes' agreement, and whether it replaces
+    the choice; None where a shape is not in the collection."""
+    rot, share = sync["rotations"], sync["agreement"]
+    if source not in rot or target not in rot:
+        return None
+    pick = closest(candidates, np.asarray(rot[source]) @ np.asarray(rot[target]).T)
+    between = angle_between(np.asarray(candidates[choice], float), np.asarray(candidates[pick], float))
+    agreement = min(share[source], share[target])
+    return {"rule_choice": choice, "collection_choice": pick, "degrees_between": between, "agreement": agreement,
+            "applied": bool(between > SYNC_FAR_DEG and agreement >= SYNC_MIN_AGREEMENT)}
+
+
+def graph_pairs(pairs: list) -> list:
+    """The pairs the collection is synchronised over: all of the split's, or a seeded sample of them."""
+    if len(pairs) <= SYNC_MAX_PAIRS:
+        return list(pairs)
+    keep = np.random.default_rng(0).choice(len(pairs), SYNC_MAX_PAIRS, replace=False)
+    return [pairs[i] for i in sorted(keep)]
+
+
+def pair_record(entry: dict, root, pair, prior: str, contest: str) -> dict:
+    """One pair of the graph as synchronise_collection reads it (`auto`'s hypotheses, no ground truth), or
+    {"error": ...} for a pair that cannot be aligned (it then stays out of the graph)."""
+    from . import datasets as ds
+    from .align import auto_hypotheses
+
+    try:
+        s1, s2 = ds.load_shape(entry, root, pair.shape1), ds.load_shape(entry, root, pair.shape2)
+        info = auto_hypotheses(s1, s2, prior, contest)
+    except Exception as exc:  # a bad mesh fails its own pairs later, with the error; here it is left out
+        return {"pair": pair.id, "error": f"{type(exc).__name__}: {exc}"}
+    return {"pair": pair.id, "source": pair.shape2, "target": pair.shape1, "choice": info["align_choice"],
+            "candidates": {name: c["rotation"] for name, c in info["align_candidates"].items()}}
