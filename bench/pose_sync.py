@@ -3,7 +3,8 @@ oracle than each pair's own rule? Measured on the pairs of a split, against the 
 
     SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_sync.py collect --dataset scape --split train \
         --edges 160 [--sample 60] [--rotate] --out FILE.jsonl
-    python bench/pose_sync.py score FILE.jsonl [FILE.jsonl ...]
+    python bench/pose_sync.py score FILE.jsonl [FILE.jsonl ...] [--min-agreement 0.5] [--far-deg 45]
+    SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_sync.py fit FILE.jsonl --out FITS.jsonl [--part 0/2]
 
 `collect` stores, for every pair of the split (or `--edges` random ones, plus `--sample` pairs of its
 spread sample), `auto`'s hypotheses and choice (no ground truth) and the oracle rotation; it resumes
@@ -12,6 +13,9 @@ each of its pairs (regime ii: only the no-prior rule applies). `score` synchroni
 a run does and prints, for the rule's choice, the synchronised choice and the best candidate (which
 needs the truth), the angle from the oracle: mean, median, pairs over 30 and over 90 degrees; then how
 many pairs the synchronisation overrides, mends (over 30 degrees before, within after) and breaks.
+`fit` runs `snk` (defaults, no alignment of its own) on every pair the synchronisation overrides, from
+the rule's choice and from the collection's, as a run would pose them, and prints both errors (training
+pairs: the error needs the truth); one line of FITS a fit, resumed; `--part K/N` fits every N-th pair.
 """
 
 from __future__ import annotations
@@ -61,15 +65,16 @@ def collect(args) -> None:
             fh.write(json.dumps(row) + "\n")
 
 
-def summary(rows: list[dict]) -> dict:
-    """Degrees from the oracle of the rule's choice, the synchronised choice and the best candidate."""
+def summary(rows: list[dict], **rule) -> dict:
+    """Degrees from the oracle of the rule's choice, the synchronised choice and the best candidate;
+    `rule`: sync_override's settings (far_deg, min_agreement) where they are not the defaults."""
     from eval.pose_sync import angle_between, sync_override, synchronise_collection
 
     sync = synchronise_collection({r["pair"]: r for r in rows})
     off = {"rule": [], "synchronised": [], "best candidate": []}
     applied = 0
     for r in rows:
-        verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync)
+        verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, **rule)
         name = verdict["collection_choice"] if verdict["applied"] else r["choice"]
         applied += verdict["applied"]
         R_oracle = np.asarray(r["oracle"])
@@ -88,7 +93,7 @@ def score(args) -> None:
     for r in rows:
         by_set.setdefault((r["dataset"], r["rotate"]), []).append(r)
     for (name, rot), rs in by_set.items():
-        s = summary(rs)
+        s = summary(rs, far_deg=args.far_deg, min_agreement=args.min_agreement)
         print(f"{name}{' under per-shape random rotations' if rot else ''}: {len(rs)} pairs over {s['shapes']} "
               "shapes; degrees from the oracle: mean, median, pairs over 30, over 90")
         for label, v in s["off"].items():
@@ -96,7 +101,68 @@ def score(args) -> None:
         print(f"  overridden {s['applied']}: mended {s['mended']}, broken {s['broken']}")
 
 
+def fit(args) -> None:
+    from eval import datasets as ds
+    from eval.align import canonical_frame, rotated
+    from eval.matchers import resolve_config, run_matcher
+    from eval.metrics import pair_errors
+    from eval.pose_sync import angle_between, sync_override, synchronise_collection
+    from protocols import get_protocol
+
+    rows = [json.loads(line) for line in Path(args.file).read_text().splitlines()]
+    sync = synchronise_collection({r["pair"]: r for r in rows})
+    todo = []
+    for r in rows:
+        verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync)
+        if verdict["applied"]:
+            todo.append((r, verdict["collection_choice"]))
+    part, parts = (int(x) for x in args.part.split("/"))
+    out = Path(args.out)
+    done = {(f["pair"], f["which"]) for f in map(json.loads, out.read_text().splitlines())} if out.exists() else set()
+    entry, root = get_protocol(rows[0]["dataset"]), ds.data_root()
+    split = "train" if "train" in entry["split"] else "test"
+    pairs = {p.id: p for p in ds.all_pairs(entry, root, split)[0]}
+    cfg = resolve_config("snk", {"align": "none"})
+    print(f"{entry['name']}: {len(todo)} pairs overridden; error x100 from the rule's choice and the collection's")
+    for i, (r, pick) in enumerate(todo):
+        if i % parts != part:
+            continue
+        p = pairs[r["pair"]]
+        s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
+        if r["rotate"]:
+            s1, s2 = rotated(s1, shape_rotation(p.shape1)), rotated(s2, shape_rotation(p.shape2))
+        truth = ds.pair_truth(entry, root, p)
+        sources, geo = s1.geodesics(ds.eval_sources(entry, root, p.shape1), "heat")
+        for which, name in (("rule", r["choice"]), ("sync", pick)):
+            R = np.asarray(r["candidates"][name])
+            if (r["pair"], which) not in done:
+                if r["prior"] == "none":  # as eval.align.pose_shapes poses them: the target's canonical frame
+                    Q1 = canonical_frame(s1.verts_unit)
+                    a, b = rotated(s1, Q1), rotated(s2, R @ Q1)
+                else:
+                    a, b = s1, (s2 if name == "none" else rotated(s2, R))
+                err = pair_errors(np.asarray(run_matcher("snk", a, b, cfg)["p2p_21"]), truth["idx1"], truth["idx2"],
+                                  sources, geo).mean() * 100
+                rec = {"pair": r["pair"], "which": which, "name": name, "off": angle_between(R, np.asarray(r["oracle"])),
+                       "error_x100": float(err)}
+                with out.open("a") as fh:
+                    fh.write(json.dumps(rec) + "\n")
+        print(f"  fitted {r['pair']}", flush=True)
+    fits: dict = {}
+    for f in map(json.loads, out.read_text().splitlines()):
+        fits.setdefault(f["pair"], {})[f["which"]] = f
+    both = [v for v in fits.values() if len(v) == 2]
+    for v in both:
+        print(f"  {v['rule']['pair']:<48} rule {v['rule']['name']:<12} {v['rule']['off']:5.0f} deg {v['rule']['error_x100']:6.2f}"
+              f" | collection {v['sync']['name']:<12} {v['sync']['off']:5.0f} deg {v['sync']['error_x100']:6.2f}")
+    if both:
+        a, b = (np.array([v[k]["error_x100"] for v in both]) for k in ("rule", "sync"))
+        print(f"  mean over {len(both)} pairs: rule {a.mean():.2f}, collection {b.mean():.2f}; lower on {(b < a).sum()}")
+
+
 def main() -> None:
+    from eval.pose_sync import SYNC_FAR_DEG, SYNC_MIN_AGREEMENT
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("collect")
@@ -108,8 +174,14 @@ def main() -> None:
     c.add_argument("--out", required=True)
     s = sub.add_parser("score")
     s.add_argument("files", nargs="+")
+    s.add_argument("--far-deg", type=float, default=SYNC_FAR_DEG, help="override a choice this far from the collection's")
+    s.add_argument("--min-agreement", type=float, default=SYNC_MIN_AGREEMENT, help="... where both shapes agree this much")
+    f = sub.add_parser("fit")
+    f.add_argument("file")
+    f.add_argument("--out", required=True)
+    f.add_argument("--part", default="0/1", help="K/N: fit every N-th overridden pair from the K-th")
     args = ap.parse_args()
-    collect(args) if args.cmd == "collect" else score(args)
+    {"collect": collect, "score": score, "fit": fit}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -89,7 +89,8 @@ def closest(candidates: dict, R: np.ndarray) -> str:
     return min(candidates, key=lambda k: angle_between(np.asarray(candidates[k], float), R))
 
 
-def sync_override(source: str, target: str, candidates: dict, choice: str, sync: dict) -> dict | None:
+def sync_override(source: str, target: str, candidates: dict, choice: str, sync: dict,
+                  far_deg: float = SYNC_FAR_DEG, min_agreement: float = SYNC_MIN_AGREEMENT) -> dict | None:
     """What the collection (synchronise_collection) says of one pair's pose: its candidate closest to
     A_s A_t^T, how far that is from the pair's own choice, the shapes' agreement, and whether it replaces
     the choice; None where a shape is not in the collection."""
@@ -100,7 +101,7 @@ def sync_override(source: str, target: str, candidates: dict, choice: str, sync:
     between = angle_between(np.asarray(candidates[choice], float), np.asarray(candidates[pick], float))
     agreement = min(share[source], share[target])
     return {"rule_choice": choice, "collection_choice": pick, "degrees_between": between, "agreement": agreement,
-            "applied": bool(between > SYNC_FAR_DEG and agreement >= SYNC_MIN_AGREEMENT)}
+            "applied": bool(between > far_deg and agreement >= min_agreement)}
 
 
 def graph_pairs(pairs: list) -> list:

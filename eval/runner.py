@@ -64,9 +64,10 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
                 failed[rec["pair"]] = rec["error"]
             else:
                 records[rec["pair"]] = rec
+    t1 = time.perf_counter()
     sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}}
     out = {"rule": pose_sync.SYNC_RULE, "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
-           "seconds": time.perf_counter() - t0, "failed": failed,
+           "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
            "agreement": sync["agreement"], "choices": {p: r["choice"] for p, r in sorted(records.items())}}
     path.write_text(json.dumps(out, indent=1))

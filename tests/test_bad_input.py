@@ -196,3 +196,19 @@ def test_census(tiny_dataset, tmp_path, capsys):
     assert sum(sum(c.values()) for c in census.values()) == 12 + 10 + 3 * len(DEGENERATE) + 20 + 10 + 2
     assert all(set(census[f"degenerate mesh: {k}"]) == {"rejected with a DataError naming the file"} for k in MUST_REJECT)
     assert census[".vts (random length and range)"]["accepted, in range and of the template's length"] == 10
+
+
+def test_a_bad_mesh_stays_out_of_the_pose_synchronisation_and_the_run_goes_on(tiny_dataset, tmp_path):
+    """With `align=auto` the run first synchronises the split's pairs: the pairs of a NaN mesh are left
+    out of it with their error recorded, and fail later as rows of their own."""
+    import json
+
+    verts, faces, _ = make_shape("blob_01")
+    verts[7] = np.nan
+    write_off(tiny_dataset / "TINY" / "off" / "blob_01.off", verts, faces)
+    plan = plan_run("tiny", "nn-xyz", {"align": "auto"}, out=tmp_path / "auto")
+    summary = execute(plan, progress=False)
+    assert summary["pairs_failed"] == 2 and summary["pairs_ok"] == 1
+    stored = json.loads((plan.rdir / "pose_sync.json").read_text())
+    assert stored["graph_pairs"] == 1 and len(stored["failed"]) == 2
+    assert all("blob_01" in pair and "nan" in error.lower() for pair, error in stored["failed"].items())
