@@ -15,7 +15,8 @@ turned fits much better). `facing` (data stored upright *and* facing one way, th
 protocol says so) is the upright rule among the hypotheses turned at most FACING_LIMIT degrees from
 the stored pose: a turn close to 180 degrees is the front-back swap of a turned map, which through
 that map scores as well as the right pose. Every hypothesis, its score and the choice are recorded in
-the row.
+the row. A run then weighs each pair's choice against what the other pairs of its split say of the
+same shapes (`pose_sync`, eval.pose_sync).
 """
 
 from __future__ import annotations
