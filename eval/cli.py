@@ -392,6 +392,10 @@ def export(results, output, dsets, labels, splits, pairs_of, add, beside, data_r
         raise click.ClickException("no stored run matches")
     totals = {run_path(r): total_pairs(r.spec["dataset"], r.spec.get("split", "test"), data_root)
               for r in runs}
+    unknown = sorted({r.spec["dataset"] for r in runs if totals[run_path(r)] is None})
+    if unknown:  # a partial run then reads as complete in every report of the shipped folder
+        click.echo(f"warning: the protocol's pair count of {', '.join(unknown)} is unknown without its data "
+                   "(--data-root or SNK_BENCH_DATA): those runs are shipped without it", err=True)
     keep = []
     if add and is_shipped(Path(output)):
         # what an exported run replaces: the shipped run of its path, or (a run of the same path has the

@@ -163,3 +163,15 @@ def test_export_pairs_of_keeps_only_the_pairs_of_one_run(default_results, tmp_pa
                                                      "--pairs-of", "nn-xyz")
     md = render(shipped, "md", with_quoted=False)
     assert md.count("(3/15 pairs)") == 2  # both runs over the same three pairs, of the protocol's 15
+
+
+def test_export_without_the_data_warns_that_the_pair_counts_are_unknown(tiny_dataset, tmp_path, monkeypatch):
+    """Without the data a partial run cannot say how many pairs its protocol has, and would read as a
+    complete one in every report of the shipped folder: the export says so, naming the dataset."""
+    res = tmp_path / "res"
+    execute(plan_run("tiny", "nn-xyz", pairs=1, out=res), progress=False)
+    with_data = CliRunner().invoke(main, ["export", "--results", str(res), "-o", str(tmp_path / "a")])
+    assert with_data.exit_code == 0 and "warning" not in with_data.output
+    monkeypatch.delenv("SNK_BENCH_DATA")
+    without = CliRunner().invoke(main, ["export", "--results", str(res), "-o", str(tmp_path / "b")])
+    assert without.exit_code == 0 and "warning" in without.output and "TINY" in without.output
