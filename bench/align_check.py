@@ -21,12 +21,6 @@ import time
 import numpy as np
 
 
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.diag(r))
-    return q if np.linalg.det(q) > 0 else -q
-
-
 def residual_stats(x2: np.ndarray, x1_mapped: np.ndarray, R: np.ndarray) -> dict:
     """Several ways to score a rotation through a map, for choosing the rule: rms, trimmed rms (best
     half), median, inlier fractions."""
@@ -38,7 +32,8 @@ def residual_stats(x2: np.ndarray, x1_mapped: np.ndarray, R: np.ndarray) -> dict
 
 def main() -> None:
     from eval import datasets as ds
-    from eval.align import oracle_rotation, pose_hypotheses, rigid_rotation, rms_residual, rotated, rotation_angle
+    from eval.align import (oracle_rotation, pose_hypotheses, random_rotation, rigid_rotation, rms_residual, rotated,
+                            rotation_angle)
     from eval.matchers import resolve_config, run_matcher
     from protocols import get_protocol
 

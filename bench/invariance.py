@@ -22,15 +22,10 @@ from pathlib import Path
 import numpy as np
 
 
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.diag(r))
-    return q if np.linalg.det(q) > 0 else -q
-
-
 def write_turned_copy(entry: dict, root: Path, dest: Path, seed: int) -> str:
     """The dataset's meshes turned (ground truth copied as is) and a protocol entry for it; its name."""
     from eval import datasets as ds
+    from eval.align import random_rotation
     from eval.io import write_off
 
     name = f"{entry['name']}_turned"

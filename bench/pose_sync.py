@@ -30,10 +30,9 @@ import numpy as np
 
 def shape_rotation(name: str) -> np.ndarray:
     """A random rotation seeded by the shape's name (the same in every pair it is in)."""
-    rng = np.random.default_rng(zlib.crc32(name.encode()))
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.diag(r))
-    return q if np.linalg.det(q) > 0 else -q
+    from eval.align import random_rotation
+
+    return random_rotation(np.random.default_rng(zlib.crc32(name.encode())))
 
 
 def collect(args) -> None:
@@ -103,7 +102,7 @@ def score(args) -> None:
 
 def fit(args) -> None:
     from eval import datasets as ds
-    from eval.align import canonical_frame, rotated
+    from eval.align import canonical_frame, pose_shapes, rotated
     from eval.matchers import resolve_config, run_matcher
     from eval.metrics import pair_errors
     from eval.pose_sync import angle_between, sync_override, synchronise_collection
@@ -133,14 +132,13 @@ def fit(args) -> None:
             s1, s2 = rotated(s1, shape_rotation(p.shape1)), rotated(s2, shape_rotation(p.shape2))
         truth = ds.pair_truth(entry, root, p)
         sources, geo = s1.geodesics(ds.eval_sources(entry, root, p.shape1), "heat")
+        posed = {"align_candidates": {k: {"rotation": R} for k, R in r["candidates"].items()}}
+        if r["prior"] == "none":  # the record `auto` keeps: the pair is posed in the target's canonical frame
+            posed["align_target_rotation"] = canonical_frame(s1.verts_unit).tolist()
         for which, name in (("rule", r["choice"]), ("sync", pick)):
             R = np.asarray(r["candidates"][name])
             if (r["pair"], which) not in done:
-                if r["prior"] == "none":  # as eval.align.pose_shapes poses them: the target's canonical frame
-                    Q1 = canonical_frame(s1.verts_unit)
-                    a, b = rotated(s1, Q1), rotated(s2, R @ Q1)
-                else:
-                    a, b = s1, (s2 if name == "none" else rotated(s2, R))
+                a, b = pose_shapes(s1, s2, posed, name)
                 err = pair_errors(np.asarray(run_matcher("snk", a, b, cfg)["p2p_21"]), truth["idx1"], truth["idx2"],
                                   sources, geo).mean() * 100
                 rec = {"pair": r["pair"], "which": which, "name": name, "off": angle_between(R, np.asarray(r["oracle"])),

@@ -65,15 +65,28 @@ def contests_possible(prior: str, contest: str) -> bool:
     return contest == "turns" or (prior != "none" and contest != "off")
 
 
+def nearest_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation (det +1) closest to a 3 x 3 matrix in the Frobenius norm."""
+    U, _, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    return U @ np.diag([1.0, 1.0, d]) @ Vt
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A rotation drawn uniformly (QR of a Gaussian matrix, signs fixed), for turning shapes in tests
+    and bench scripts."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
 def rigid_rotation(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Rotation R (det +1) minimising sum w ||(src - mean) R - (dst - mean)||^2 (row vectors)."""
     w = np.ones(len(src)) if weights is None else weights
     w = w / w.sum()
     a = src - (w[:, None] * src).sum(0)
     b = dst - (w[:, None] * dst).sum(0)
-    U, _, Vt = np.linalg.svd(a.T @ (w[:, None] * b))
-    d = np.sign(np.linalg.det(U @ Vt)) or 1.0
-    return U @ np.diag([1.0, 1.0, d]) @ Vt
+    return nearest_rotation(a.T @ (w[:, None] * b))
 
 
 def oracle_rotation(x1: np.ndarray, x2: np.ndarray, truth: dict) -> np.ndarray:

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .align import nearest_rotation, rotation_angle
+
 POSE_SYNC_MODES = ("on", "off")
 DEFAULT_POSE_SYNC = "on"
 POSE_SYNC_BEFORE = "off"  # what runs stored before the option ran with
@@ -30,13 +32,7 @@ SYNC_RULE = (f"spectral rotation synchronisation over the split's pairs (at most
 
 def angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
     """Degrees between two rotations."""
-    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
-
-
-def nearest_rotation(M: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(M)
-    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    return rotation_angle(np.asarray(Ra, float).T @ np.asarray(Rb, float))
 
 
 def synchronise(n: int, edges: list[tuple[int, int, np.ndarray, float]]) -> list[np.ndarray]:
@@ -86,7 +82,7 @@ def synchronise_collection(records: dict, rounds: int = 10) -> dict:
 
 def closest(candidates: dict, R: np.ndarray) -> str:
     """The name of the candidate rotation closest to R."""
-    return min(candidates, key=lambda k: angle_between(np.asarray(candidates[k], float), R))
+    return min(candidates, key=lambda k: angle_between(candidates[k], R))
 
 
 def sync_override(source: str, target: str, candidates: dict, choice: str, sync: dict,
@@ -98,7 +94,7 @@ def sync_override(source: str, target: str, candidates: dict, choice: str, sync:
     if source not in rot or target not in rot:
         return None
     pick = closest(candidates, np.asarray(rot[source]) @ np.asarray(rot[target]).T)
-    between = angle_between(np.asarray(candidates[choice], float), np.asarray(candidates[pick], float))
+    between = angle_between(candidates[choice], candidates[pick])
     agreement = min(share[source], share[target])
     return {"rule_choice": choice, "collection_choice": pick, "degrees_between": between, "agreement": agreement,
             "applied": bool(between > far_deg and agreement >= min_agreement)}

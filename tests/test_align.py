@@ -6,14 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval.align import (FACING_LIMIT, align_source, canonical_frame, choose_pose, half_turns, rigid_rotation,
-                        rms_residual, rotation_angle)
-
-
-def _random_rotation(rng):
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.diag(r))
-    return q if np.linalg.det(q) > 0 else -q
+from eval.align import (FACING_LIMIT, align_source, canonical_frame, choose_pose, half_turns, random_rotation,
+                        rigid_rotation, rms_residual, rotation_angle)
 
 
 def _skewed_cloud(rng, n=2000):
@@ -26,7 +20,7 @@ def test_canonical_frame_gives_the_same_points_whatever_the_rotation():
     pts = _skewed_cloud(rng)
     ref = (pts - pts.mean(0)) @ canonical_frame(pts)
     for _ in range(5):
-        turned = pts @ _random_rotation(rng)
+        turned = pts @ random_rotation(rng)
         Q = canonical_frame(turned)
         assert np.linalg.det(Q) == pytest.approx(1.0)
         assert np.abs((turned - turned.mean(0)) @ Q - ref).max() < 1e-9
@@ -55,7 +49,7 @@ def test_a_rotated_copy_reads_its_shapes_eigenpairs_and_records_their_seconds_on
     Shape("blob", *make_shape("blob_00")[:2]).spectral(50)  # computed and stored once, as an earlier run would
     cache.clear_memo()
     shape = Shape("blob", *make_shape("blob_00")[:2])  # the pair's shape in a later process: a warm cache
-    copy = rotated(shape, _random_rotation(np.random.default_rng(0)))
+    copy = rotated(shape, random_rotation(np.random.default_rng(0)))
     evals, evecs, _ = copy.spectral(50)
     assert copy.key == shape.key and "spectral_now_s" not in shape.timings
     assert shape.timings.get("spectral_s", 0.0) > 0.0 and shape.timings["spectral_s"] == copy.timings["spectral_s"]
@@ -65,7 +59,7 @@ def test_a_rotated_copy_reads_its_shapes_eigenpairs_and_records_their_seconds_on
 def test_the_fit_scores_best_and_a_turn_worst_through_a_correct_map():
     rng = np.random.default_rng(2)
     x1 = _skewed_cloud(rng, 800)
-    R = _random_rotation(rng)
+    R = random_rotation(rng)
     x2 = (x1 + 0.02 * rng.normal(size=x1.shape)) @ R.T  # x2 @ R = x1 up to noise
     fit = rigid_rotation(x2, x1)
     assert rotation_angle(fit.T @ R) < 1.0
@@ -152,7 +146,7 @@ def test_auto_without_a_prior_sees_the_same_pair_whatever_the_rotation(data_root
     s1, s2, truth = _faust_pair(data_root, "tr_reg_002", "tr_reg_008")
     a1, a2, info = align_source("auto", s1, s2, truth, prior="none")
     rng = np.random.default_rng(3)
-    b1, b2, info_rot = align_source("auto", rotated(s1, _random_rotation(rng)), rotated(s2, _random_rotation(rng)),
+    b1, b2, info_rot = align_source("auto", rotated(s1, random_rotation(rng)), rotated(s2, random_rotation(rng)),
                                     truth, prior="none")
     assert info_rot["align_choice"] == info["align_choice"]
     assert np.abs(b1.verts_unit - a1.verts_unit).max() < 1e-6

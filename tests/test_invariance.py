@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from eval.align import random_rotation
 from eval.io import write_off
 
 # |turned - stored|, error x100, measured: zoomout 1e-8 (synthetic), 1e-10 (fixture), 1e-9 (SCAPE_r
@@ -24,17 +25,11 @@ SNK_RELATIVE, SNK_ABSOLUTE = 0.25, 0.5
 SNK_SETS = {"iterations": 20, "align_prior": "none"}
 
 
-def _random_rotation(rng):
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.diag(r))
-    return q if np.linalg.det(q) > 0 else -q
-
-
 def _write_dataset(root, name, shapes: dict, seed: int | None):
     """shapes: name -> (verts, faces, vts 0-based); written turned when seed is given."""
     rng = np.random.default_rng(seed)
     for shape, (verts, faces, vts) in shapes.items():
-        v = verts @ _random_rotation(rng) if seed is not None else verts
+        v = verts @ random_rotation(rng) if seed is not None else verts
         write_off(root / name / "off" / f"{shape}.off", v, faces)
         (root / name / "corres").mkdir(parents=True, exist_ok=True)
         (root / name / "corres" / f"{shape}.vts").write_text("\n".join(str(i + 1) for i in vts) + "\n")

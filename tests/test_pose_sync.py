@@ -9,13 +9,8 @@ import json
 import numpy as np
 import pytest
 
+from eval.align import random_rotation
 from eval.pose_sync import SYNC_FAR_DEG, angle_between, sync_override, synchronise_collection
-
-
-def _rotation(rng) -> np.ndarray:
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q *= np.sign(np.diag(r))
-    return q if np.linalg.det(q) > 0 else -q
 
 
 def _about(axis, degrees: float) -> np.ndarray:
@@ -29,7 +24,7 @@ def _collection(n_shapes: int, wrong_share: float, seed: int = 0, cap: int | Non
     (5 degrees of noise) and a half-turn of it about a random axis; a `wrong_share` of the pairs chose
     the half-turn, at most `cap` of any one shape's pairs."""
     rng = np.random.default_rng(seed)
-    A = [_rotation(rng) for _ in range(n_shapes)]
+    A = [random_rotation(rng) for _ in range(n_shapes)]
     records, wrong, count = {}, set(), np.zeros(n_shapes, int)
     for s in range(n_shapes):
         for t in range(s + 1, n_shapes):
