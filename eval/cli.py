@@ -92,11 +92,14 @@ def main():
               help="local: joblib processes; dask: a Dask cluster (--scheduler); dask-local: a LocalCluster (--workers).")
 @click.option("--scheduler", default=None, help="Dask scheduler address for --backend dask, e.g. tcp://host:8786.")
 @click.option("--workers", type=int, default=2, show_default=True, help="LocalCluster workers for --backend dask-local.")
+@click.option("--skip-shipped", type=click.Path(file_okay=False, exists=True), default=None, metavar="FOLDER",
+              help="Also skip the pairs a shipped folder (e.g. results/) holds for this configuration: a run "
+                   "continued where its earlier results folder is gone (then `export --add --merge`).")
 @DATA_ROOT
 @RESULTS
 @renamed("--out", "--results", type=click.Path(file_okay=False))
 def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
-        timeout_per_pair, max_memory, backend, scheduler, workers, data_root, results):
+        timeout_per_pair, max_memory, backend, scheduler, workers, skip_shipped, data_root, results):
     """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
     from .runner import RunOptions, execute, plan_run
 
@@ -107,6 +110,17 @@ def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, ret
                         options)
     except (DataError, KeyError) as exc:
         raise click.ClickException(str(exc).strip('"'))
+    if skip_shipped:
+        from .export import is_shipped, shipped_pair_ids
+
+        if not is_shipped(Path(skip_shipped)):
+            raise click.ClickException(f"{skip_shipped}: not a shipped results folder (no runs.jsonl)")
+        shipped = shipped_pair_ids(Path(skip_shipped), plan.rdir, retry_failed)
+        plan.pairs = [p for p in plan.pairs if p.id not in shipped]
+        plan.notes.append(f"{len(shipped)} pairs of this configuration are shipped in {skip_shipped}: skipped "
+                          f"({len(plan.pairs)} to run or stored here)")
+        if not plan.pairs:
+            raise click.ClickException(f"every selected pair is shipped in {skip_shipped}: nothing to run")
     for note in plan.notes:
         click.echo(f"note: {note}", err=True)
     _finish(plan, execute(plan), results, no_plot, as_json)
@@ -368,8 +382,12 @@ def prepare(dataset, output, target_verts, jobs, force, data_root):
 @click.option("--beside", is_flag=True,
               help="With --add: keep shipped runs of the same label too, replacing only a run of the same path "
                    "(a base sample run beside the full run, for the ablation table).")
+@click.option("--merge", is_flag=True,
+              help="With --add: an exported run whose path is already shipped keeps the shipped pairs it lacks "
+                   "(a run continued with `run --skip-shipped`); its curves merge, its median over all points "
+                   "is not shipped.")
 @DATA_ROOT
-def export(results, output, dsets, labels, splits, pairs_of, add, beside, data_root):
+def export(results, output, dsets, labels, splits, pairs_of, add, beside, merge, data_root):
     """Write the per-pair records of stored runs (no arrays) as compact text: a folder that `report
     --results` reads on a clone without data or results (each run's median and curves computed here)."""
     from protocols import get_protocol
@@ -380,6 +398,8 @@ def export(results, output, dsets, labels, splits, pairs_of, add, beside, data_r
 
     if beside and not add:
         raise click.UsageError("--beside keeps shipped runs beside the exported ones: it needs --add")
+    if merge and not add:
+        raise click.UsageError("--merge adds to runs already shipped: it needs --add")
     names = {get_protocol(d)["name"] for d in dsets}
     runs = [r for r in read_runs(results_root(results)) if r.rows and not r.shipped
             and (not names or r.spec["dataset"] in names) and (not labels or run_label(r.spec) in labels)
@@ -396,7 +416,7 @@ def export(results, output, dsets, labels, splits, pairs_of, add, beside, data_r
     if unknown:  # a partial run then reads as complete in every report of the shipped folder
         click.echo(f"warning: the protocol's pair count of {', '.join(unknown)} is unknown without its data "
                    "(--data-root or SNK_BENCH_DATA): those runs are shipped without it", err=True)
-    keep = []
+    keep, merged = [], {}
     if add and is_shipped(Path(output)):
         # what an exported run replaces: the shipped run of its path, or (a run of the same path has the
         # same spec) of its label, dataset and split
@@ -404,10 +424,18 @@ def export(results, output, dsets, labels, splits, pairs_of, add, beside, data_r
             return path if beside else (spec["dataset"], spec.get("split", "test"), run_label(spec))
 
         replaced = {which(run_path(r), r.spec) for r in runs}
-        keep = [(line, recs) for line, recs in shipped_parts(Path(output)) if which(line["path"], line["spec"]) not in replaced]
-    n_runs, n_rows = export_runs(runs, Path(output), totals, keep)
+        shipped = shipped_parts(Path(output))
+        keep = [(line, recs) for line, recs in shipped if which(line["path"], line["spec"]) not in replaced]
+        if merge:
+            exported = {run_path(r) for r in runs}
+            merged = {line["path"]: (line, recs) for line, recs in shipped if line["path"] in exported}
+    try:
+        n_runs, n_rows = export_runs(runs, Path(output), totals, keep, merged)
+    except ValueError as exc:
+        raise click.ClickException(str(exc))
     click.echo(f"wrote {n_runs} runs, {n_rows} pair records to {output}"
-               + (f" ({len(keep)} runs kept from it)" if add else ""))
+               + (f" ({len(keep)} runs kept from it)" if add else "")
+               + (f" ({len(merged)} merged with their shipped part)" if merged else ""))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ import io
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .provenance import PACKAGES
@@ -80,15 +81,19 @@ def pooled_figures(run) -> dict:
             **{k: [round(v, 6) for v in summary[k]] if summary[k] else None for k in ("curve_025", "curve_010")}}
 
 
-def export_runs(runs: list, dest: Path, totals: dict, keep: list[tuple[dict, list[dict]]] = ()) -> tuple[int, int]:
+def export_runs(runs: list, dest: Path, totals: dict, keep: list[tuple[dict, list[dict]]] = (),
+                merge: dict[str, tuple[dict, list[dict]]] | None = None) -> tuple[int, int]:
     """Write the runs (eval.store.StoredRun, with `totals[run path]` their protocol pair counts) to `dest`,
     with `keep` (runs already shipped, from `shipped_parts`) beside them, in path order; (runs, pair
-    rows) written. The files are byte-for-byte the same for the same rows."""
+    rows) written. A run whose path is in `merge` (shipped parts by path) keeps that part's pairs it
+    lacks (`merge_parts`). The files are byte-for-byte the same for the same rows."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     parts = [({"path": run_path(run), "spec": run.spec, "pairs_total": totals.get(run_path(run)),
                "pooled": pooled_figures(run)},
               [pair_record(run_path(run), r) for r in sorted(run.rows, key=lambda r: r["pair_id"])]) for run in runs]
+    parts = [merge_parts(part, (merge or {})[part[0]["path"]]) if part[0]["path"] in (merge or {}) else part
+             for part in parts]
     parts = sorted([*parts, *keep], key=lambda part: part[0]["path"])
     lines = [json.dumps(line, sort_keys=True) for line, _ in parts]
     records = [rec for _, recs in parts for rec in recs]
@@ -102,6 +107,34 @@ def export_runs(runs: list, dest: Path, totals: dict, keep: list[tuple[dict, lis
     return len(lines), len(records)
 
 
+def merge_parts(new: tuple[dict, list[dict]], old: tuple[dict, list[dict]]) -> tuple[dict, list[dict]]:
+    """One run shipped in parts (continued on a machine without the earlier part's results folder): the
+    new part's records, and the old part's for the pairs the new one lacks. The curves over all points
+    are the point-count-weighted means of the parts' (exact); the median over all points needs every
+    point's error, so the merged run ships none."""
+    (line, recs), (old_line, old_recs) = new, old
+    if old_line["spec"] != line["spec"]:
+        raise ValueError(f"{line['path']}: the shipped run of this path has another specification; not merged")
+    have = {rec["pair_id"] for rec in recs}
+    extra = [rec for rec in old_recs if rec["pair_id"] not in have]
+    if not extra:
+        return new
+    merged = sorted([*recs, *extra], key=lambda rec: rec["pair_id"])
+    pooled = {"pairs_ok": sum(rec["status"] == "ok" for rec in merged), "median_error_x100": None,
+              "curve_025": None, "curve_010": None}
+    new_ok = [rec for rec in recs if rec["status"] == "ok"]
+    old_ok = [rec for rec in old_recs if rec["status"] == "ok"]
+    old_pooled = old_line.get("pooled") or {}
+    # the old part's curves are over all of its finished pairs: usable when the new part redid none of them
+    if old_pooled.get("pairs_ok") == len(old_ok) and not have & {rec["pair_id"] for rec in old_ok}:
+        parts = [(p, sum(rec["n_points"] for rec in ok)) for p, ok in ((line["pooled"], new_ok), (old_pooled, old_ok)) if ok]
+        if all(p.get("curve_025") and p.get("curve_010") for p, _ in parts):
+            total = sum(w for _, w in parts)
+            for k in ("curve_025", "curve_010"):
+                pooled[k] = [round(float(v), 6) for v in sum(np.asarray(p[k]) * w for p, w in parts) / total]
+    return {**line, "pooled": pooled}, merged
+
+
 def shipped_parts(folder: Path) -> list[tuple[dict, list[dict]]]:
     """(run line, pair records) of every run of a shipped folder, as written: what an export that adds
     runs to the folder keeps of it (the runs of results folders that may no longer exist)."""
@@ -112,6 +145,14 @@ def shipped_parts(folder: Path) -> list[tuple[dict, list[dict]]]:
     for rec in pairs.to_dict("records"):
         by_run.setdefault(rec["run"], []).append(rec)
     return [(r, by_run.get(r["path"], [])) for r in runs]
+
+
+def shipped_pair_ids(folder: Path, rdir: Path, retry_failed: bool = False) -> set[str]:
+    """The pairs a shipped folder holds for the run folder `rdir` (the same configuration: the same run
+    key), failed ones included unless `retry_failed`."""
+    path = "/".join(Path(rdir).parts[-3:])
+    return {rec["pair_id"] for line, recs in shipped_parts(folder) if line["path"] == path
+            for rec in recs if not retry_failed or rec["status"] == "ok"}
 
 
 def _row(rec: dict) -> dict:

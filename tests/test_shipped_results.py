@@ -121,6 +121,35 @@ def test_export_beside_keeps_a_shipped_run_of_the_same_label_and_replaces_only_i
     assert result.exit_code != 0 and "--beside" in result.output
 
 
+def test_a_run_continued_where_its_results_are_gone_ships_as_one_run(default_results, tmp_path):
+    """A run shipped after 6 of its 15 pairs, continued in an empty results folder with --skip-shipped
+    and exported with --add --merge: one run of all 15 pairs with the mean, AUC and curves of the run
+    made in one go, and no median (it needs every point); --add alone would replace the shipped part."""
+    import json
+
+    from reports.plots import stored_curves
+
+    whole, first, second, shipped = default_results, tmp_path / "first", tmp_path / "second", tmp_path / "shipped"
+    _invoke("run", "--results", str(first), "--pairs", "6", "--no-plot")
+    _invoke("export", "--results", str(first), "-o", str(shipped))
+    out = _invoke("run", "--results", str(second), "--skip-shipped", str(shipped), "--no-plot", "--json")
+    assert "6 pairs of this configuration are shipped" in out and json.loads([ln for ln in out.splitlines() if ln.startswith("{")][-1])["pairs_ok"] == 9
+    assert "(1 merged with their shipped part)" in _invoke("export", "--results", str(second), "-o", str(shipped),
+                                                           "--add", "--merge")
+    runs_a, runs_b = leaderboard(whole, with_quoted=False)[1], leaderboard(shipped, with_quoted=False)[1]
+    assert list(runs_b["pairs"]) == [15]
+    for col in ("mean_error_x100", "auc"):
+        assert runs_b[col].iloc[0] == pytest.approx(runs_a[col].iloc[0], rel=1e-5), col
+    assert np.isnan(runs_b["median_error_x100"].iloc[0]) and not np.isnan(runs_a["median_error_x100"].iloc[0])
+    (_, ca), = stored_curves(whole)["synthetic"]
+    (_, cb), = stored_curves(shipped)["synthetic"]
+    assert np.allclose(ca["curve_025"], cb["curve_025"], atol=2e-6) and np.allclose(ca["curve_010"], cb["curve_010"], atol=2e-6)
+    result = CliRunner().invoke(main, ["run", "--results", str(tmp_path / "third"), "--skip-shipped", str(shipped)])
+    assert result.exit_code != 0 and "nothing to run" in result.output
+    _invoke("export", "--results", str(second), "-o", str(shipped), "--add")  # without --merge: replaced
+    assert list(leaderboard(shipped, with_quoted=False)[1]["pairs"]) == [9]
+
+
 BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --no-details --heading-level 3 -->"  # as bench/readme_tables.py
 END = "<!-- end of tables -->"
 
