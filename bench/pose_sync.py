@@ -3,8 +3,9 @@ oracle than each pair's own rule? Measured on the pairs of a split, against the 
 
     SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_sync.py collect --dataset scape --split train \
         --edges 160 [--sample 60] [--rotate] --out FILE.jsonl
-    python bench/pose_sync.py score FILE.jsonl [FILE.jsonl ...] [--min-agreement 0.5] [--far-deg 45]
-    SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_sync.py fit FILE.jsonl --out FITS.jsonl [--part 0/2]
+    python bench/pose_sync.py score FILE.jsonl [FILE.jsonl ...] [--min-agreement 0.5] [--far-deg 45] [--trust both]
+    SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_sync.py fit FILE.jsonl --out FITS.jsonl [--part 0/2] \
+        [--trust support] [--only-beyond both]
 
 `collect` stores, for every pair of the split (or `--edges` random ones, plus `--sample` pairs of its
 spread sample), `auto`'s hypotheses and choice (no ground truth) and the oracle rotation; it resumes
@@ -15,7 +16,8 @@ needs the truth), the angle from the oracle: mean, median, pairs over 30 and ove
 many pairs the synchronisation overrides, mends (over 30 degrees before, within after) and breaks.
 `fit` runs `snk` (defaults, no alignment of its own) on every pair the synchronisation overrides, from
 the rule's choice and from the collection's, as a run would pose them, and prints both errors (training
-pairs: the error needs the truth); one line of FITS a fit, resumed; `--part K/N` fits every N-th pair.
+pairs: the error needs the truth); one line of FITS a fit, resumed; `--part K/N` fits every N-th pair;
+`--only-beyond T` fits only the pairs that `--trust` overrides and trust T does not.
 """
 
 from __future__ import annotations
@@ -92,7 +94,7 @@ def score(args) -> None:
     for r in rows:
         by_set.setdefault((r["dataset"], r["rotate"]), []).append(r)
     for (name, rot), rs in by_set.items():
-        s = summary(rs, far_deg=args.far_deg, min_agreement=args.min_agreement)
+        s = summary(rs, far_deg=args.far_deg, min_agreement=args.min_agreement, trust=args.trust)
         print(f"{name}{' under per-shape random rotations' if rot else ''}: {len(rs)} pairs over {s['shapes']} "
               "shapes; degrees from the oracle: mean, median, pairs over 30, over 90")
         for label, v in s["off"].items():
@@ -104,6 +106,7 @@ def fit(args) -> None:
     from eval import datasets as ds
     from eval.align import canonical_frame, pose_shapes, rotated
     from eval.matchers import resolve_config, run_matcher
+    from eval.diagnostics import map_diagnostics
     from eval.metrics import pair_errors
     from eval.pose_sync import angle_between, sync_override, synchronise_collection
     from protocols import get_protocol
@@ -112,8 +115,10 @@ def fit(args) -> None:
     sync = synchronise_collection({r["pair"]: r for r in rows})
     todo = []
     for r in rows:
-        verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync)
-        if verdict["applied"]:
+        verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust=args.trust)
+        beyond = args.only_beyond and sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync,
+                                                    trust=args.only_beyond)["applied"]
+        if verdict["applied"] and not beyond:
             todo.append((r, verdict["collection_choice"]))
     part, parts = (int(x) for x in args.part.split("/"))
     out = Path(args.out)
@@ -139,10 +144,10 @@ def fit(args) -> None:
             R = np.asarray(r["candidates"][name])
             if (r["pair"], which) not in done:
                 a, b = pose_shapes(s1, s2, posed, name)
-                err = pair_errors(np.asarray(run_matcher("snk", a, b, cfg)["p2p_21"]), truth["idx1"], truth["idx2"],
-                                  sources, geo).mean() * 100
+                p2p_21 = np.asarray(run_matcher("snk", a, b, cfg)["p2p_21"])
+                err = pair_errors(p2p_21, truth["idx1"], truth["idx2"], sources, geo).mean() * 100
                 rec = {"pair": r["pair"], "which": which, "name": name, "off": angle_between(R, np.asarray(r["oracle"])),
-                       "error_x100": float(err)}
+                       "error_x100": float(err), **map_diagnostics(p2p_21, s1, s2)}
                 with out.open("a") as fh:
                     fh.write(json.dumps(rec) + "\n")
         print(f"  fitted {r['pair']}", flush=True)
@@ -159,7 +164,7 @@ def fit(args) -> None:
 
 
 def main() -> None:
-    from eval.pose_sync import SYNC_FAR_DEG, SYNC_MIN_AGREEMENT
+    from eval.pose_sync import DEFAULT_SYNC_TRUST, SYNC_FAR_DEG, SYNC_MIN_AGREEMENT, SYNC_TRUST_MODES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -174,10 +179,15 @@ def main() -> None:
     s.add_argument("files", nargs="+")
     s.add_argument("--far-deg", type=float, default=SYNC_FAR_DEG, help="override a choice this far from the collection's")
     s.add_argument("--min-agreement", type=float, default=SYNC_MIN_AGREEMENT, help="... where both shapes agree this much")
+    s.add_argument("--trust", choices=SYNC_TRUST_MODES, default=DEFAULT_SYNC_TRUST,
+                   help="both: both shapes must agree; support: or one, with the other's candidates supporting it")
     f = sub.add_parser("fit")
     f.add_argument("file")
     f.add_argument("--out", required=True)
     f.add_argument("--part", default="0/1", help="K/N: fit every N-th overridden pair from the K-th")
+    f.add_argument("--trust", choices=SYNC_TRUST_MODES, default=DEFAULT_SYNC_TRUST)
+    f.add_argument("--only-beyond", choices=SYNC_TRUST_MODES, default=None,
+                   help="fit only the pairs --trust overrides and this trust does not")
     args = ap.parse_args()
     {"collect": collect, "score": score, "fit": fit}[args.cmd](args)
 

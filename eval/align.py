@@ -198,13 +198,16 @@ def resolve_prior(prior: str, entry: dict) -> str:
 
 
 def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
-                 contest: str = DEFAULT_POSE_CONTEST, sync: dict | None = None) -> tuple[object, object, dict]:
+                 contest: str = DEFAULT_POSE_CONTEST, sync: dict | None = None,
+                 sync_trust: str | None = None, sync_contest: bool = False) -> tuple[object, object, dict]:
     """(shape 1, shape 2) as the matcher should see them, and what to record (candidates, scores, choice).
 
     Only `auto` without a prior touches shape 1: the pair is turned into the target's canonical frame,
     so that what the matcher sees does not depend on how the data happen to be rotated. With `sync`
     (eval.pose_sync.synchronise_collection over the split), a choice the collection overrides is replaced
-    by the collection's candidate, and no contest starts.
+    by the collection's candidate (`sync_trust`: eval.pose_sync.sync_override's `trust`), and no contest
+    starts; with `sync_contest`, the collection's candidate instead contests the rule's choice (and the
+    rule's own contest), and the run's `contest_pick` decides between the fits.
     """
     if mode == "none":
         return shape1, shape2, {"align": "none"}
@@ -222,15 +225,19 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
                                             "align_map": dict(out.get("info", {}))}
     info = auto_hypotheses(shape1, shape2, prior, contest)
     if sync is not None:
-        from .pose_sync import sync_override
+        from .pose_sync import DEFAULT_SYNC_TRUST, sync_override
 
         rotations = {name: c["rotation"] for name, c in info["align_candidates"].items()}
-        verdict = sync_override(shape2.name, shape1.name, rotations, info["align_choice"], sync)
+        verdict = sync_override(shape2.name, shape1.name, rotations, info["align_choice"], sync,
+                                trust=sync_trust or DEFAULT_SYNC_TRUST)
         if verdict is not None:
             info["align_sync"] = verdict
             if verdict["applied"]:
                 name = verdict["collection_choice"]
-                info.update({"align_choice": name, "align_rotation": rotations[name], "align_contest": []})
+                rivals = [name, *info["align_contest"], info["align_choice"]] if sync_contest else []
+                info.update({"align_choice": name, "align_rotation": rotations[name],
+                             "align_contest": list(dict.fromkeys(rivals))})
+                verdict["contested"] = bool(sync_contest)
     return (*pose_shapes(shape1, shape2, info, info["align_choice"]), info)
 
 

@@ -112,7 +112,9 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
             s1_in, s2_in, align_info = s1, s2, {}
             if "align" in plan.cfg:
                 s1_in, s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
-                                                        plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST), plan.pose_sync)
+                                                        plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST), plan.pose_sync,
+                                                        plan.cfg.get("pose_sync_trust"),
+                                                        plan.cfg.get("pose_sync_contest") == "on")
                 align_info["align_s"] = time.perf_counter() - t1
             out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1

@@ -14,7 +14,8 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, WKS_MODES,
                     contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
-from .pose_sync import DEFAULT_POSE_SYNC, POSE_SYNC_MODES, SYNC_RULE
+from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, POSE_SYNC_MODES, SYNC_CONTEST_MODES,
+                        SYNC_TRUST_MODES, sync_rule)
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,18 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg.setdefault("pose_sync", DEFAULT_POSE_SYNC)
         if cfg["pose_sync"] not in POSE_SYNC_MODES:
             raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")
+        if cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST) not in SYNC_TRUST_MODES:
+            raise ValueError(f"unknown pose_sync_trust {cfg['pose_sync_trust']!r}; "
+                             f"choose from {', '.join(SYNC_TRUST_MODES)}")
         if contests_possible(cfg["align_prior"], cfg["pose_contest"]):
             cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
+            if cfg["pose_sync"] == "on":
+                cfg.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
+        if cfg.get("pose_sync_contest") == "on":  # asked for where the rule itself holds no contest
+            cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
+        if cfg.get("pose_sync_contest", DEFAULT_SYNC_CONTEST) not in SYNC_CONTEST_MODES:
+            raise ValueError(f"unknown pose_sync_contest {cfg['pose_sync_contest']!r}; "
+                             f"choose from {', '.join(SYNC_CONTEST_MODES)}")
         if cfg.get("contest_pick", DEFAULT_CONTEST_PICK) not in CONTEST_PICKS:
             raise ValueError(f"unknown contest_pick {cfg['contest_pick']!r}; choose from {', '.join(CONTEST_PICKS)}")
     all_p, notes = ds.all_pairs(entry, root, split)
@@ -97,7 +108,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     if cfg.get("align") in ALIGN_RULES:
         spec["align_rule"] = ALIGN_RULES[cfg["align"]]
     if cfg.get("pose_sync") == "on":
-        spec["pose_sync_rule"] = SYNC_RULE
+        spec["pose_sync_rule"] = sync_rule(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
     helpers = helper_configs(cfg)
     if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
         spec["helpers"] = helpers

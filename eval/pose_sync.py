@@ -6,9 +6,12 @@ share their shapes, so their choices must agree: source s onto target t is A_s A
 A a shape. The rotations are fitted to every pair's choice of the split's pair graph (spectral
 synchronisation, then rounds that keep each pair's candidate closest to what the shapes imply), and a
 pair whose own choice lies far from what the collection says, while both of its shapes agree with most
-of their other pairs, takes the candidate the collection points to. No ground truth is involved, and
-a pair's record does not depend on which pairs a run evaluates (the graph is the split's, not the run's).
-Measured on training pairs in docs/experiments.md (section 57).
+of their other pairs, takes the candidate the collection points to. Under `pose_sync_trust=support`
+one such shape is enough where the other's pairs, whatever they chose, each hold a candidate close to
+what the collection says of it: a shape whose own choices are mostly wrong but whose hypotheses agree
+with the collection. No ground truth is involved, and a pair's record
+does not depend on which pairs a run evaluates (the graph is the split's, not the run's). Measured on
+training pairs in docs/experiments.md (sections 57 and 60).
 """
 
 from __future__ import annotations
@@ -20,14 +23,28 @@ from .align import nearest_rotation, rotation_angle
 POSE_SYNC_MODES = ("on", "off")
 DEFAULT_POSE_SYNC = "on"
 POSE_SYNC_BEFORE = "off"  # what runs stored before the option ran with
+SYNC_CONTEST_MODES = ("on", "off")  # where the run can hold a contest: the collection's candidate contests the choice
+DEFAULT_SYNC_CONTEST = "on"
+SYNC_CONTEST_BEFORE = "off"
 SYNC_FAR_DEG = 45.0  # a pair's choice this far from the collection's candidate is overridden ...
 SYNC_MIN_AGREEMENT = 0.5  # ... when both shapes agree with at least this share of their pairs
 SYNC_INLIER_DEG = 30.0  # a pair agrees with the collection when its choice is this close to it
+SYNC_MIN_SUPPORT = 0.5  # trust=support: or one shape agrees and the other's pairs hold a candidate this often
 SYNC_KEEP_DEG = 45.0  # the rounds refit on pairs whose closest candidate is this close
 SYNC_MAX_PAIRS = 400  # larger splits synchronise over a seeded sample of this many pairs
+SYNC_TRUST_MODES = ("support", "both")
+DEFAULT_SYNC_TRUST = "both"
 SYNC_RULE = (f"spectral rotation synchronisation over the split's pairs (at most {SYNC_MAX_PAIRS}); a choice over "
              f"{SYNC_FAR_DEG:g} degrees from the collection's candidate is replaced where both shapes agree with "
              f">= {SYNC_MIN_AGREEMENT:g} of their pairs (within {SYNC_INLIER_DEG:g} degrees)")
+
+
+def sync_rule(trust: str) -> str:
+    """The rule a run records in its specification (its text is part of the run key)."""
+    if trust == "both":
+        return SYNC_RULE
+    return (SYNC_RULE + f", or where one does and the other has a candidate within {SYNC_INLIER_DEG:g} degrees of "
+            f"the collection in >= {SYNC_MIN_SUPPORT:g} of its pairs")
 
 
 def angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
@@ -54,9 +71,10 @@ def synchronise(n: int, edges: list[tuple[int, int, np.ndarray, float]]) -> list
 
 def synchronise_collection(records: dict, rounds: int = 10) -> dict:
     """{"rotations": {shape: A}, "agreement": {shape: share of its pairs whose own choice lies within
-    SYNC_INLIER_DEG of A_s A_t^T}} from `records` {pair: {"source", "target", "choice", "candidates":
-    {name: rotation}}}: start from every pair's own choice, then refit on the pairs whose closest
-    candidate lies within SYNC_KEEP_DEG of what the shapes imply, with that candidate."""
+    SYNC_INLIER_DEG of A_s A_t^T}, "support": {shape: the same share for the pairs' closest candidate}}
+    from `records` {pair: {"source", "target", "choice", "candidates": {name: rotation}}}: start from
+    every pair's own choice, then refit on the pairs whose closest candidate lies within SYNC_KEEP_DEG
+    of what the shapes imply, with that candidate."""
     names = sorted({r[k] for r in records.values() for k in ("source", "target")})
     idx = {name: i for i, name in enumerate(names)}
     cands = {p: {k: np.asarray(R, float) for k, R in r["candidates"].items()} for p, r in records.items()}
@@ -72,12 +90,16 @@ def synchronise_collection(records: dict, rounds: int = 10) -> dict:
             break
         pick = new
     agree: dict = {}
+    support: dict = {}
     for p, r in records.items():
         ok = angle_between(cands[p][r["choice"]], rel[p]) < SYNC_INLIER_DEG
+        held = angle_between(cands[p][closest(cands[p], rel[p])], rel[p]) < SYNC_INLIER_DEG
         for s in (r["source"], r["target"]):
             agree.setdefault(s, []).append(ok)
+            support.setdefault(s, []).append(held)
     return {"rotations": {n: A[i] for n, i in idx.items()},
-            "agreement": {s: float(np.mean(v)) for s, v in agree.items()}}
+            "agreement": {s: float(np.mean(v)) for s, v in agree.items()},
+            "support": {s: float(np.mean(v)) for s, v in support.items()}}
 
 
 def closest(candidates: dict, R: np.ndarray) -> str:
@@ -86,18 +108,26 @@ def closest(candidates: dict, R: np.ndarray) -> str:
 
 
 def sync_override(source: str, target: str, candidates: dict, choice: str, sync: dict,
-                  far_deg: float = SYNC_FAR_DEG, min_agreement: float = SYNC_MIN_AGREEMENT) -> dict | None:
+                  far_deg: float = SYNC_FAR_DEG, min_agreement: float = SYNC_MIN_AGREEMENT,
+                  trust: str = DEFAULT_SYNC_TRUST, min_support: float = SYNC_MIN_SUPPORT) -> dict | None:
     """What the collection (synchronise_collection) says of one pair's pose: its candidate closest to
-    A_s A_t^T, how far that is from the pair's own choice, the shapes' agreement, and whether it replaces
-    the choice; None where a shape is not in the collection."""
+    A_s A_t^T, how far that is from the pair's own choice, the shapes' agreement (the lower) and
+    support (the lower), and whether it replaces the choice (`trust`: both shapes must agree, or one
+    and the other's candidates support it); None where a shape is not in the collection."""
     rot, share = sync["rotations"], sync["agreement"]
+    held = sync.get("support") or share  # a collection stored without it: the shapes' agreement
     if source not in rot or target not in rot:
         return None
+    if trust not in SYNC_TRUST_MODES:
+        raise ValueError(f"unknown pose_sync_trust {trust!r}; choose from {', '.join(SYNC_TRUST_MODES)}")
     pick = closest(candidates, np.asarray(rot[source]) @ np.asarray(rot[target]).T)
     between = angle_between(candidates[choice], candidates[pick])
     agreement = min(share[source], share[target])
+    support = min(held[source], held[target])
+    trusted = agreement >= min_agreement or (
+        trust == "support" and max(share[source], share[target]) >= min_agreement and support >= min_support)
     return {"rule_choice": choice, "collection_choice": pick, "degrees_between": between, "agreement": agreement,
-            "applied": bool(between > far_deg and agreement >= min_agreement)}
+            "support": support, "trust": trust, "applied": bool(between > far_deg and trusted)}
 
 
 def graph_pairs(pairs: list) -> list:

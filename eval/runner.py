@@ -65,11 +65,11 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
             else:
                 records[rec["pair"]] = rec
     t1 = time.perf_counter()
-    sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}}
+    sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}, "support": {}}
     out = {"rule": pose_sync.SYNC_RULE, "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
            "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
-           "agreement": sync["agreement"], "choices": {p: r["choice"] for p, r in sorted(records.items())}}
+           "agreement": sync["agreement"], "support": sync["support"], "choices": {p: r["choice"] for p, r in sorted(records.items())}}
     path.write_text(json.dumps(out, indent=1))
     return out
 

@@ -12,7 +12,7 @@ from eval import store
 from eval.align import CONTEST_PICK_BEFORE, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, contests_possible, resolve_prior
 from eval.matchers import available, get_matcher
 from eval.metrics import summarise_run
-from eval.pose_sync import DEFAULT_POSE_SYNC, POSE_SYNC_BEFORE
+from eval.pose_sync import DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, POSE_SYNC_BEFORE, SYNC_CONTEST_BEFORE
 from protocols import ABLATIONS_QUOTED, LATER, PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
@@ -26,7 +26,7 @@ def run_label(spec: dict) -> str:
     the default `pose_contest` and `contest_pick`, are not choices and are not shown: `snk` on FAUST_r is
     labelled `snk`. A zero-shot run from before `contest_pick`, on data where a contest can start, settled
     its contests by the objective and is labelled so; one from before `pose_sync` is labelled
-    `pose_sync=off`.
+    `pose_sync=off`, one from before `pose_sync_contest` (where contests can start) `pose_sync_contest=off`.
     """
     if spec["method"] == "imported":  # maps made elsewhere: the name they were scored under
         return f"{spec['config'].get('name') or 'maps'} (imported)"
@@ -47,6 +47,9 @@ def run_label(spec: dict) -> str:
         if contests_possible(config.get("align_prior", "none"), config.get("pose_contest", DEFAULT_POSE_CONTEST)):
             defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
             config.setdefault("contest_pick", CONTEST_PICK_BEFORE)
+            if config["pose_sync"] == "on":
+                defaults.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
+                config.setdefault("pose_sync_contest", SYNC_CONTEST_BEFORE)
     diff = [f"{k}={v}" for k, v in sorted(config.items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":

@@ -57,18 +57,66 @@ def test_a_collection_with_a_fifth_of_its_pairs_half_turned_finds_every_pair_its
     assert min(sync["agreement"].values()) >= 0.5
 
 
-def test_shapes_that_disagree_with_most_of_their_pairs_are_left_to_their_own_rule():
+@pytest.mark.parametrize("trust", ["both", "support"])
+def test_shapes_that_disagree_with_most_of_their_pairs_are_left_to_their_own_rule(trust):
     """With most choices wrong the collection has no majority to follow: nothing may be replaced on
     the word of shapes that agree with fewer than half of their pairs."""
     _, records, wrong = _collection(8, 0.6, seed=3)
     sync = synchronise_collection(records)
-    verdicts = {p: sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync) for p, r in records.items()}
-    for v in verdicts.values():
+    verdicts = {p: sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust=trust)
+                for p, r in records.items()}
+    for p, v in verdicts.items():
         if v["applied"]:
-            assert v["agreement"] >= 0.5
+            r = records[p]
+            best = max(sync["agreement"][r["source"]], sync["agreement"][r["target"]])
+            assert (v["agreement"] if trust == "both" else best) >= 0.5 and v["support"] >= 0.5
     broken = [p for p, v in verdicts.items() if v["applied"] and p not in wrong]
     mended = [p for p, v in verdicts.items() if v["applied"] and p in wrong]
     assert len(broken) <= len(mended)
+
+
+def _one_shape_mostly_wrong(noise_shape: bool = False):
+    """Eight shapes, every pair right but four of shape 0's seven, which chose the half-turn; with
+    `noise_shape`, shape 0's candidates are instead two random rotations a pair (nothing consistent)."""
+    rng = np.random.default_rng(5)
+    _, records, _ = _collection(8, 0.0, seed=5)
+    wrong = {f"0__{t}" for t in range(1, 5)}
+    for pid in wrong:
+        records[pid]["choice"] = "turned"
+    if noise_shape:
+        for t in range(1, 8):
+            records[f"0__{t}"]["candidates"] = {k: random_rotation(rng).tolist() for k in ("fit", "turned")}
+    return records, wrong
+
+
+def test_a_shape_whose_choices_are_mostly_wrong_is_mended_where_its_candidates_support_the_collection():
+    """Shape 0 agrees with 3 of its 7 pairs, so `both` leaves its four wrong pairs alone; each of its
+    pairs holds the right candidate, so `support` replaces exactly those four."""
+    records, wrong = _one_shape_mostly_wrong()
+    sync = synchronise_collection(records)
+    assert sync["agreement"]["s0"] < 0.5 and sync["support"]["s0"] == 1.0
+    for trust, expected in (("both", set()), ("support", wrong)):
+        applied = {p for p, r in records.items()
+                   if sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust=trust)["applied"]}
+        assert applied == expected, trust
+    for pid in wrong:
+        r = records[pid]
+        assert sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync)["collection_choice"] == "fit"
+
+
+def test_a_shape_with_inconsistent_candidates_is_not_trusted():
+    """Random hypotheses for shape 0: its pairs cannot agree on one rotation, so its support stays
+    low and none of its pairs is replaced under either trust."""
+    records, _ = _one_shape_mostly_wrong(noise_shape=True)
+    sync = synchronise_collection(records)
+    assert sync["support"]["s0"] < 0.5
+    for trust in ("both", "support"):
+        for pid in (f"0__{t}" for t in range(1, 8)):
+            r = records[pid]
+            assert not sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust=trust)["applied"]
+    with pytest.raises(ValueError, match="pose_sync_trust"):
+        r = records["0__1"]
+        sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust="maybe")
 
 
 def test_a_single_pair_is_its_own_collection_and_keeps_its_choice():
@@ -92,7 +140,7 @@ def test_a_run_synchronises_the_splits_pairs_once_and_records_the_verdict_in_eac
     assert len(rows) == 2
     for row in rows:
         verdict = row["info"]["align_sync"]
-        assert verdict["rule_choice"] in row["info"]["align_candidates"]
+        assert verdict["rule_choice"] in row["info"]["align_candidates"] and verdict["trust"] == "both"
         assert row["info"]["align_choice"] == (verdict["collection_choice"] if verdict["applied"] else verdict["rule_choice"])
     off = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync": "off"}, pairs=2, out=tmp_path)
     assert off.rdir != plan.rdir
@@ -101,6 +149,9 @@ def test_a_run_synchronises_the_splits_pairs_once_and_records_the_verdict_in_eac
     assert all("align_sync" not in r["info"] for r in store.load_rows(off.rdir))
     with pytest.raises(ValueError, match="pose_sync"):
         plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync": "maybe"}, out=tmp_path)
+    with pytest.raises(ValueError, match="pose_sync_trust"):
+        plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_trust": "maybe"}, out=tmp_path)
+    assert set(stored["support"]) == set(stored["agreement"])
 
 
 def test_runs_from_before_the_option_are_labelled_as_run_without_it(tmp_path):
@@ -109,7 +160,45 @@ def test_runs_from_before_the_option_are_labelled_as_run_without_it(tmp_path):
 
     spec = plan_run("synthetic", "snk", out=tmp_path).spec
     assert run_label(spec) == "snk"
-    before = {**spec, "config": {k: v for k, v in spec["config"].items() if k != "pose_sync"}}
+    before = {**spec, "config": {k: v for k, v in spec["config"].items() if k not in ("pose_sync", "pose_sync_contest")}}
     assert run_label(before) == "snk[pose_sync=off]"
+    support = plan_run("synthetic", "snk", {"pose_sync_trust": "support"}, out=tmp_path).spec
+    assert run_label(support) == "snk[pose_sync_trust=support]" and support["pose_sync_rule"] != spec["pose_sync_rule"]
     oracle = plan_run("synthetic", "snk", {"align": "oracle"}, out=tmp_path).spec
     assert run_label(oracle) == "snk[align=oracle]" and "pose_sync" not in oracle["config"]
+
+
+def test_where_a_contest_can_start_the_collection_contests_the_choice_instead_of_replacing_it(tmp_path):
+    """Under the upright prior a contest can start: by default (`pose_sync_contest=on`) the collection's
+    candidate and the rule's choice are both fitted and the run's contest_pick decides; with `off` the
+    candidate replaces the choice with no contest. Without a prior nothing changes, so the option is
+    not part of such a run's configuration."""
+    from eval.align import align_source, auto_hypotheses, rotated
+    from eval.runner import plan_run
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+    from reports.tables import run_label
+
+    verts, faces, _ = make_shape("blob_00")
+    s1, s2 = Shape("a", verts, faces), rotated(Shape("b", verts, faces), _about([1.0, 0.0, 0.0], 180.0))
+    info = auto_hypotheses(s1, s2, "upright")
+    cands = {k: np.asarray(c["rotation"]) for k, c in info["align_candidates"].items()}
+    choice = info["align_choice"]
+    other = max(cands, key=lambda k: angle_between(cands[k], cands[choice]))
+    assert angle_between(cands[other], cands[choice]) > SYNC_FAR_DEG
+    sync = {"rotations": {"b": cands[other], "a": np.eye(3)}, "agreement": {"a": 1.0, "b": 1.0},
+            "support": {"a": 1.0, "b": 1.0}}
+    *_, replaced = align_source("auto", s1, s2, {}, "upright", sync=sync)
+    assert replaced["align_choice"] == other and replaced["align_contest"] == []
+    assert replaced["align_sync"]["applied"] and not replaced["align_sync"]["contested"]
+    *_, contested = align_source("auto", s1, s2, {}, "upright", sync=sync, sync_contest=True)
+    assert contested["align_choice"] == other and {other, choice} <= set(contested["align_contest"])
+    assert contested["align_sync"]["contested"]
+
+    upright = plan_run("synthetic", "snk", {"align": "auto", "align_prior": "upright"}, out=tmp_path)
+    assert upright.cfg["pose_sync_contest"] == "on" and "pose_sync_contest" not in run_label(upright.spec)
+    before = {**upright.spec, "config": {k: v for k, v in upright.cfg.items() if k != "pose_sync_contest"}}
+    assert "pose_sync_contest=off" in run_label(before)
+    assert "pose_sync_contest" not in plan_run("synthetic", "snk", {"align": "auto", "align_prior": "none"}, out=tmp_path).cfg
+    with pytest.raises(ValueError, match="pose_sync_contest"):
+        plan_run("synthetic", "snk", {"align": "auto", "pose_sync_contest": "maybe"}, out=tmp_path)
