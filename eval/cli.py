@@ -426,9 +426,15 @@ def export(results, output, dsets, labels, splits, pairs_of, add, beside, merge,
         replaced = {which(run_path(r), r.spec) for r in runs}
         shipped = shipped_parts(Path(output))
         keep = [(line, recs) for line, recs in shipped if which(line["path"], line["spec"]) not in replaced]
+        exported = {run_path(r): {row["pair_id"] for row in r.rows} for r in runs}
         if merge:
-            exported = {run_path(r) for r in runs}
             merged = {line["path"]: (line, recs) for line, recs in shipped if line["path"] in exported}
+        else:  # a run continued elsewhere, exported again from its first folder, would lose the rest
+            for line, recs in shipped:
+                lost = {rec["pair_id"] for rec in recs} - exported.get(line["path"], {rec["pair_id"] for rec in recs})
+                if lost:
+                    click.echo(f"warning: {line['path']}: the shipped run holds {len(lost)} pairs the exported "
+                               "one lacks; they are dropped (--merge keeps them)", err=True)
     try:
         n_runs, n_rows = export_runs(runs, Path(output), totals, keep, merged)
     except ValueError as exc:

@@ -9,9 +9,10 @@ pair whose own choice lies far from what the collection says, while both of its 
 of their other pairs, takes the candidate the collection points to. Under `pose_sync_trust=support`
 one such shape is enough where the other's pairs, whatever they chose, each hold a candidate close to
 what the collection says of it: a shape whose own choices are mostly wrong but whose hypotheses agree
-with the collection. No ground truth is involved, and a pair's record
-does not depend on which pairs a run evaluates (the graph is the split's, not the run's). Measured on
-training pairs in docs/experiments.md (sections 57 and 60).
+with the collection. Where the run can hold a contest (data stored upright), the collection's
+candidate contests the pair's choice instead of replacing it (`pose_sync_contest`, eval.align). No
+ground truth is involved, and a pair's record does not depend on which pairs a run evaluates (the graph
+is the split's, not the run's). Measured in docs/experiments.md (sections 57-60).
 """
 
 from __future__ import annotations

@@ -146,8 +146,9 @@ def test_a_run_continued_where_its_results_are_gone_ships_as_one_run(default_res
     assert np.allclose(ca["curve_025"], cb["curve_025"], atol=2e-6) and np.allclose(ca["curve_010"], cb["curve_010"], atol=2e-6)
     result = CliRunner().invoke(main, ["run", "--results", str(tmp_path / "third"), "--skip-shipped", str(shipped)])
     assert result.exit_code != 0 and "nothing to run" in result.output
-    _invoke("export", "--results", str(second), "-o", str(shipped), "--add")  # without --merge: replaced
+    out = _invoke("export", "--results", str(second), "-o", str(shipped), "--add")  # without --merge: replaced
     assert list(leaderboard(shipped, with_quoted=False)[1]["pairs"]) == [9]
+    assert "holds 6 pairs the exported one lacks" in out
 
 
 BEGIN = "<!-- tables: snk-bench report --results results --no-quoted --no-details --heading-level 3 -->"  # as bench/readme_tables.py
