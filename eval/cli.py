@@ -111,11 +111,11 @@ def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, ret
     except (DataError, KeyError) as exc:
         raise click.ClickException(str(exc).strip('"'))
     if skip_shipped:
-        from .export import is_shipped, shipped_pair_ids
+        from .export import is_shipped, run_path, shipped_pair_ids
 
         if not is_shipped(Path(skip_shipped)):
             raise click.ClickException(f"{skip_shipped}: not a shipped results folder (no runs.jsonl)")
-        shipped = shipped_pair_ids(Path(skip_shipped), plan.rdir, retry_failed)
+        shipped = shipped_pair_ids(Path(skip_shipped), run_path(plan), retry_failed)
         plan.pairs = [p for p in plan.pairs if p.id not in shipped]
         plan.notes.append(f"{len(shipped)} pairs of this configuration are shipped in {skip_shipped}: skipped "
                           f"({len(plan.pairs)} to run or stored here)")

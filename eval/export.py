@@ -26,7 +26,7 @@ FIGURES = ("n_points", "mean_error_x100", "median_error_x100", "auc", "mean_erro
 
 
 def run_path(run) -> str:
-    """A stored run's path as a shipped folder names it: dataset/method/run key."""
+    """A stored run's (or a run plan's) path as a shipped folder names it: dataset/method/run key."""
     return "/".join(run.rdir.parts[-3:])
 
 
@@ -87,13 +87,12 @@ def export_runs(runs: list, dest: Path, totals: dict, keep: list[tuple[dict, lis
     with `keep` (runs already shipped, from `shipped_parts`) beside them, in path order; (runs, pair
     rows) written. A run whose path is in `merge` (shipped parts by path) keeps that part's pairs it
     lacks (`merge_parts`). The files are byte-for-byte the same for the same rows."""
-    dest = Path(dest)
+    dest, merge = Path(dest), merge or {}
     dest.mkdir(parents=True, exist_ok=True)
     parts = [({"path": run_path(run), "spec": run.spec, "pairs_total": totals.get(run_path(run)),
                "pooled": pooled_figures(run)},
               [pair_record(run_path(run), r) for r in sorted(run.rows, key=lambda r: r["pair_id"])]) for run in runs]
-    parts = [merge_parts(part, (merge or {})[part[0]["path"]]) if part[0]["path"] in (merge or {}) else part
-             for part in parts]
+    parts = [merge_parts(part, merge[part[0]["path"]]) if part[0]["path"] in merge else part for part in parts]
     parts = sorted([*parts, *keep], key=lambda part: part[0]["path"])
     lines = [json.dumps(line, sort_keys=True) for line, _ in parts]
     records = [rec for _, recs in parts for rec in recs]
@@ -147,10 +146,9 @@ def shipped_parts(folder: Path) -> list[tuple[dict, list[dict]]]:
     return [(r, by_run.get(r["path"], [])) for r in runs]
 
 
-def shipped_pair_ids(folder: Path, rdir: Path, retry_failed: bool = False) -> set[str]:
-    """The pairs a shipped folder holds for the run folder `rdir` (the same configuration: the same run
-    key), failed ones included unless `retry_failed`."""
-    path = "/".join(Path(rdir).parts[-3:])
+def shipped_pair_ids(folder: Path, path: str, retry_failed: bool = False) -> set[str]:
+    """The pairs a shipped folder holds for the run of `path` (`run_path`: the same configuration, the
+    same run key), failed ones included unless `retry_failed`."""
     return {rec["pair_id"] for line, recs in shipped_parts(folder) if line["path"] == path
             for rec in recs if not retry_failed or rec["status"] == "ok"}
 

@@ -15,7 +15,7 @@ from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICKS, DEFAULT_CONTEST_PICK,
                     contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
 from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, POSE_SYNC_MODES, SYNC_CONTEST_MODES,
-                        SYNC_TRUST_MODES, sync_rule)
+                        check_trust, sync_rule)
 
 
 @dataclass(frozen=True)
@@ -74,9 +74,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg.setdefault("pose_sync", DEFAULT_POSE_SYNC)
         if cfg["pose_sync"] not in POSE_SYNC_MODES:
             raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")
-        if cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST) not in SYNC_TRUST_MODES:
-            raise ValueError(f"unknown pose_sync_trust {cfg['pose_sync_trust']!r}; "
-                             f"choose from {', '.join(SYNC_TRUST_MODES)}")
+        check_trust(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
         if contests_possible(cfg["align_prior"], cfg["pose_contest"]):
             cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
             if cfg["pose_sync"] == "on":

@@ -40,6 +40,13 @@ SYNC_RULE = (f"spectral rotation synchronisation over the split's pairs (at most
              f">= {SYNC_MIN_AGREEMENT:g} of their pairs (within {SYNC_INLIER_DEG:g} degrees)")
 
 
+def check_trust(trust: str) -> str:
+    """`trust` if it is one of SYNC_TRUST_MODES, else a ValueError naming the option."""
+    if trust not in SYNC_TRUST_MODES:
+        raise ValueError(f"unknown pose_sync_trust {trust!r}; choose from {', '.join(SYNC_TRUST_MODES)}")
+    return trust
+
+
 def sync_rule(trust: str) -> str:
     """The rule a run records in its specification (its text is part of the run key)."""
     if trust == "both":
@@ -119,8 +126,7 @@ def sync_override(source: str, target: str, candidates: dict, choice: str, sync:
     held = sync.get("support") or share  # a collection stored without it: the shapes' agreement
     if source not in rot or target not in rot:
         return None
-    if trust not in SYNC_TRUST_MODES:
-        raise ValueError(f"unknown pose_sync_trust {trust!r}; choose from {', '.join(SYNC_TRUST_MODES)}")
+    check_trust(trust)
     pick = closest(candidates, np.asarray(rot[source]) @ np.asarray(rot[target]).T)
     between = angle_between(candidates[choice], candidates[pick])
     agreement = min(share[source], share[target])

@@ -66,7 +66,7 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
                 records[rec["pair"]] = rec
     t1 = time.perf_counter()
     sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}, "support": {}}
-    out = {"rule": pose_sync.SYNC_RULE, "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
+    out = {"rule": plan.spec["pose_sync_rule"], "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
            "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
            "agreement": sync["agreement"], "support": sync["support"], "choices": {p: r["choice"] for p, r in sorted(records.items())}}
