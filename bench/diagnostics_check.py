@@ -58,7 +58,7 @@ def main() -> None:
     from eval.align import half_turns, oracle_rotation
     from eval.diagnostics import map_diagnostics
     from eval.matchers import resolve_config, run_matcher
-    from eval.metrics import pair_errors
+    from eval.evaluate import pair_scorer
     from protocols import get_protocol
 
     ap = argparse.ArgumentParser()
@@ -73,11 +73,10 @@ def main() -> None:
     for p in ds.spread_sample(ds.all_pairs(entry, root, "train")[0], args.pairs):
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
         truth = ds.pair_truth(entry, root, p)
-        src, rows = s1.geodesics(np.union1d(truth["idx1"], truth["sym1"]))
+        scorer = pair_scorer(entry, root, p, s1, truth)
 
         def errors(p2p):
-            e = 100 * pair_errors(p2p, truth["idx1"], truth["idx2"], src, rows).mean()
-            return e, 100 * pair_errors(p2p, truth["sym1"], truth["idx2"], src, rows).mean()
+            return 100 * scorer(p2p).mean(), 100 * scorer(p2p, sym=True).mean()
 
         wks = run_matcher("wks", s1, s2, resolve_config("wks"))["p2p_21"]
         zo = run_matcher("zoomout", s1, s2, resolve_config("zoomout"))["p2p_21"]

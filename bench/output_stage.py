@@ -52,7 +52,7 @@ def main() -> None:
 
     from eval import datasets as ds
     from eval.cli import parse_sets
-    from eval.metrics import pair_errors
+    from eval.evaluate import pair_scorer
     from protocols import all_protocols
     from snk.matcher import final_zoomout
 
@@ -80,9 +80,9 @@ def main() -> None:
                                  f"({np.mean(again != arrays['p2p_21']):.1%} of entries differ)")
             new = final_zoomout(s1_in, s2_in, start, {**row["config"], **sets})
             t2 = time.perf_counter()
-            gt = ds.pair_truth(entry, root, ds.Pair(entry["name"], *row["pair"], row["shape1"], row["shape2"]))
-            src, rows = s1.geodesics(ds.eval_sources(entry, root, row["shape1"]), row["geodesic"])
-            err = float(pair_errors(new, gt["idx1"], gt["idx2"], src, rows).mean() * 100)
+            pair = ds.Pair(entry["name"], *row["pair"], row["shape1"], row["shape2"])
+            errors = pair_scorer(entry, root, pair, s1, ds.pair_truth(entry, root, pair), row["geodesic"])
+            err = float(errors(new).mean() * 100)
             stored_all.append(row["mean_error_x100"])
             new_all.append(err)
             print(f"{rdir.name:10s} {row['pair_id']:28s} {row['mean_error_x100']:7.2f} {err:7.2f} {t1 - t0:9.2f} {t2 - t1:7.2f}")

@@ -76,7 +76,7 @@ def fit_hypothesis(dataset: str, pid: str, hyp: str, maps: Path | None = None) -
     from eval.align import align_source, resolve_prior, rigid_rotation, rotated, rotation_angle
     from eval.diagnostics import map_diagnostics
     from eval.matchers import resolve_config
-    from eval.metrics import pair_errors
+    from eval.evaluate import pair_scorer
     from protocols import get_protocol
     from snk.matcher import fit_copies, output_map
 
@@ -87,7 +87,7 @@ def fit_hypothesis(dataset: str, pid: str, hyp: str, maps: Path | None = None) -
     gt = ds.pair_truth(entry, root, pair)
     R_oracle = rigid_rotation(s2.verts_unit[gt["idx2"]], s1.verts_unit[gt["idx1"]])
     _, _, info = align_source("auto", s1, s2, gt, resolve_prior(cfg["align_prior"], entry))
-    src, rows = s1.geodesics(ds.eval_sources(entry, root, pair.shape1))
+    errors = pair_scorer(entry, root, pair, s1, gt)
     cand = info["align_candidates"][hyp]
     R = np.asarray(cand["rotation"])
     s2_posed = rotated(s2, R)
@@ -100,11 +100,11 @@ def fit_hypothesis(dataset: str, pid: str, hyp: str, maps: Path | None = None) -
         maps.mkdir(parents=True, exist_ok=True)
         np.save(maps / f"{dataset}__{pid}__{hyp}.npy", p2p_21)
     return {"dataset": dataset, "pair": pid, "hyp": hyp, "off": rotation_angle(R.T @ R_oracle),
-            "error": float(100 * pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows).mean()),
+            "error": float(100 * errors(p2p_21).mean()),
             "best_loss": float(res["fit"]["info"]["best_loss"]), "score": float(cand["score"]),
             "distortion": diag["distortion"], "orientation": diag["orientation"], "s": time.perf_counter() - t0,
             "agreement": agreement(p2p_21, p2p_desc, s1.verts_unit),
-            "descriptor_error": float(100 * pair_errors(p2p_desc, gt["idx1"], gt["idx2"], src, rows).mean())}
+            "descriptor_error": float(100 * errors(p2p_desc).mean())}
 
 
 CRITERIA = {"rigid score": lambda f: f["score"], "agreement (mean)": lambda f: f["agreement"]["mean"],

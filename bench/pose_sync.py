@@ -107,7 +107,7 @@ def fit(args) -> None:
     from eval.align import canonical_frame, pose_shapes, rotated
     from eval.matchers import resolve_config, run_matcher
     from eval.diagnostics import map_diagnostics
-    from eval.metrics import pair_errors
+    from eval.evaluate import pair_scorer
     from eval.pose_sync import angle_between, sync_override, synchronise_collection
     from protocols import get_protocol
 
@@ -135,8 +135,7 @@ def fit(args) -> None:
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
         if r["rotate"]:
             s1, s2 = rotated(s1, shape_rotation(p.shape1)), rotated(s2, shape_rotation(p.shape2))
-        truth = ds.pair_truth(entry, root, p)
-        sources, geo = s1.geodesics(ds.eval_sources(entry, root, p.shape1), "heat")
+        errors = pair_scorer(entry, root, p, s1, ds.pair_truth(entry, root, p))
         posed = {"align_candidates": {k: {"rotation": R} for k, R in r["candidates"].items()}}
         if r["prior"] == "none":  # the record `auto` keeps: the pair is posed in the target's canonical frame
             posed["align_target_rotation"] = canonical_frame(s1.verts_unit).tolist()
@@ -145,7 +144,7 @@ def fit(args) -> None:
             if (r["pair"], which) not in done:
                 a, b = pose_shapes(s1, s2, posed, name)
                 p2p_21 = np.asarray(run_matcher("snk", a, b, cfg)["p2p_21"])
-                err = pair_errors(p2p_21, truth["idx1"], truth["idx2"], sources, geo).mean() * 100
+                err = errors(p2p_21).mean() * 100
                 rec = {"pair": r["pair"], "which": which, "name": name, "off": angle_between(R, np.asarray(r["oracle"])),
                        "error_x100": float(err), **map_diagnostics(p2p_21, s1, s2)}
                 with out.open("a") as fh:

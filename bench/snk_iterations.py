@@ -20,11 +20,9 @@ import numpy as np
 
 
 def score(entry, root, pair, shape1, p2p_21, truth) -> float:
-    from eval import datasets as ds
-    from eval.metrics import pair_errors
+    from eval.evaluate import pair_scorer
 
-    src, rows = shape1.geodesics(ds.eval_sources(entry, root, pair.shape1), "heat")
-    return float(100 * pair_errors(p2p_21, truth["idx1"], truth["idx2"], src, rows).mean())
+    return float(100 * pair_scorer(entry, root, pair, shape1, truth)(p2p_21).mean())
 
 
 def main() -> None:

@@ -43,7 +43,7 @@ def main() -> None:
     from eval.align import rotated
     from eval.cli import parse_sets
     from eval.matchers import resolve_config, run_matcher
-    from eval.metrics import pair_errors
+    from eval.evaluate import pair_scorer
     from protocols import get_protocol
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -67,14 +67,14 @@ def main() -> None:
     for pair in ds.spread_sample(ds.all_pairs(entry, root, "train")[0], args.pairs):
         s1, s2 = ds.load_shape(entry, root, pair.shape1), ds.load_shape(entry, root, pair.shape2)
         truth = ds.pair_truth(entry, root, pair)
-        sources, rows = s1.geodesics(ds.eval_sources(entry, root, pair.shape1), "heat")
+        errors = pair_scorer(entry, root, pair, s1, truth)
         cells = []
         for theta in thetas:
             rec = done.get((pair.id, theta, key))
             if rec is None:
                 R = turned_start(s1.verts_unit, s2.verts_unit, truth, theta)
                 out = run_matcher(args.method, s1, rotated(s2, R), cfg)
-                err = pair_errors(np.asarray(out["p2p_21"]), truth["idx1"], truth["idx2"], sources, rows)
+                err = errors(out["p2p_21"])
                 rec = {"pair": pair.id, "theta": theta, "options": key, "error_x100": float(err.mean() * 100),
                        "fit_turn_deg": out.get("info", {}).get("pose_turn_deg")}
                 with open(args.out, "a") as f:

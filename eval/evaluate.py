@@ -23,6 +23,17 @@ from .plan import RunOptions, RunPlan
 from .provenance import versions
 
 
+def pair_scorer(entry: dict, root, pair, shape1, truth: dict, geodesic: str = "heat"):
+    """A function (p2p_21, sym=False) -> per-point error of a map of this pair, scored as a run scores it
+    (against `.sym.vts` with sym=True); the geodesic rows are read once. Shared by the bench scripts."""
+    src, rows = shape1.geodesics(ds.eval_sources(entry, root, pair.shape1), geodesic)
+
+    def errors(p2p_21, sym: bool = False) -> np.ndarray:
+        return pair_errors(np.asarray(p2p_21, dtype=np.int64), truth["sym1" if sym else "idx1"], truth["idx2"], src, rows)
+
+    return errors
+
+
 def prepare_shape(entry: dict, root, name: str, geodesic: str) -> None:
     """Load a target shape and cache its geodesic rows; an error is reported by its pairs, with the file."""
     try:
@@ -131,10 +142,10 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         match_wall += float(out.get("info", {}).get("reused_s", 0.0)) + align_reused
         extra_pre = float(info.get("preprocess_s", 0.0))
         t2 = time.perf_counter()
-        src, rows = s1.geodesics(ds.eval_sources(plan.entry, plan.root, pair.shape1), plan.geodesic)
+        errors = pair_scorer(plan.entry, plan.root, pair, s1, gt, plan.geodesic)
         p2p_21 = np.asarray(out["p2p_21"], dtype=np.int64)
-        err = pair_errors(p2p_21, gt["idx1"], gt["idx2"], src, rows)
-        err_sym = pair_errors(p2p_21, gt["sym1"], gt["idx2"], src, rows) if "sym1" in gt else None
+        err = errors(p2p_21)
+        err_sym = errors(p2p_21, sym=True) if "sym1" in gt else None
         row.update(pair_summary(err, err_sym))
         # a contest has already checked the winner's map
         row["diagnostics"] = (align_info.get("align_contest_diagnostics", {}).get(info.get("align_choice"))
@@ -142,7 +153,7 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         if passed_over:  # scored after the choice, for analysis of the contest rule; the choice never reads it
             info["align_contest_errors_x100"] = {
                 info["align_choice"]: row["mean_error_x100"],
-                **{name: float(100 * pair_errors(m, gt["idx1"], gt["idx2"], src, rows).mean()) for name, m in passed_over.items()}}
+                **{name: float(100 * errors(m).mean()) for name, m in passed_over.items()}}
         row.update({"status": "ok", "error": None, "n1": s1.n, "n2": s2.n,
                     "timings": {"load_s": load_s, "preprocess_s": spectral_s + extra_pre,
                                 "match_s": match_wall - extra_pre, "total_s": spectral_s + match_wall,
