@@ -14,8 +14,8 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, WKS_MODES,
                     contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
-from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, POSE_SYNC_MODES, SYNC_CONTEST_MODES,
-                        check_trust, sync_rule)
+from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_TRUST, POSE_SYNC_MODES,
+                        SYNC_CONTEST_MODES, check_trust, sync_rule)
 
 
 @dataclass(frozen=True)
@@ -74,6 +74,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg.setdefault("pose_sync", DEFAULT_POSE_SYNC)
         if cfg["pose_sync"] not in POSE_SYNC_MODES:
             raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")
+        if cfg["pose_sync"] == "on" and cfg["align_prior"] == "none":  # arbitrary poses: its own default
+            cfg.setdefault("pose_sync_trust", NO_PRIOR_SYNC_TRUST)
         check_trust(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
         if contests_possible(cfg["align_prior"], cfg["pose_contest"]):
             cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)

@@ -7,12 +7,13 @@ A a shape. The rotations are fitted to every pair's choice of the split's pair g
 synchronisation, then rounds that keep each pair's candidate closest to what the shapes imply), and a
 pair whose own choice lies far from what the collection says, while both of its shapes agree with most
 of their other pairs, takes the candidate the collection points to. Under `pose_sync_trust=support`
-one such shape is enough where the other's pairs, whatever they chose, each hold a candidate close to
-what the collection says of it: a shape whose own choices are mostly wrong but whose hypotheses agree
-with the collection. Where the run can hold a contest (data stored upright), the collection's
+(the default without a prior, measured on SMAL_r and turned SCAPE_r training pairs) one such shape is
+enough where the other's pairs, whatever they chose, each hold a candidate close to what the
+collection says of it: a shape whose own choices are mostly wrong but whose hypotheses agree with the
+collection. Where the run can hold a contest (data stored upright), the collection's
 candidate contests the pair's choice instead of replacing it (`pose_sync_contest`, eval.align). No
 ground truth is involved, and a pair's record does not depend on which pairs a run evaluates (the graph
-is the split's, not the run's). Measured in docs/experiments.md (sections 57-60).
+is the split's, not the run's). Measured in docs/experiments.md (sections 57-63).
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ SYNC_MIN_SUPPORT = 0.5  # trust=support: or one shape agrees and the other's pai
 SYNC_KEEP_DEG = 45.0  # the rounds refit on pairs whose closest candidate is this close
 SYNC_MAX_PAIRS = 400  # larger splits synchronise over a seeded sample of this many pairs
 SYNC_TRUST_MODES = ("support", "both")
-DEFAULT_SYNC_TRUST = "both"
+DEFAULT_SYNC_TRUST = "both"  # data stored upright, where the collection contests (the fits of `support` there: unmeasured)
+NO_PRIOR_SYNC_TRUST = "support"  # arbitrary poses (no prior): measured on SMAL_r and turned SCAPE_r training pairs
+SYNC_TRUST_BEFORE = "both"  # what runs stored before the per-regime default ran with
 SYNC_RULE = (f"spectral rotation synchronisation over the split's pairs (at most {SYNC_MAX_PAIRS}); a choice over "
              f"{SYNC_FAR_DEG:g} degrees from the collection's candidate is replaced where both shapes agree with "
              f">= {SYNC_MIN_AGREEMENT:g} of their pairs (within {SYNC_INLIER_DEG:g} degrees)")

@@ -12,7 +12,8 @@ from eval import store
 from eval.align import CONTEST_PICK_BEFORE, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, contests_possible, resolve_prior
 from eval.matchers import available, get_matcher
 from eval.metrics import summarise_run
-from eval.pose_sync import DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, POSE_SYNC_BEFORE, SYNC_CONTEST_BEFORE
+from eval.pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, SYNC_CONTEST_BEFORE,
+                            SYNC_TRUST_BEFORE)
 from protocols import ABLATIONS_QUOTED, LATER, PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
@@ -26,7 +27,8 @@ def run_label(spec: dict) -> str:
     the default `pose_contest` and `contest_pick`, are not choices and are not shown: `snk` on FAUST_r is
     labelled `snk`. A zero-shot run from before `contest_pick`, on data where a contest can start, settled
     its contests by the objective and is labelled so; one from before `pose_sync` is labelled
-    `pose_sync=off`, one from before `pose_sync_contest` (where contests can start) `pose_sync_contest=off`.
+    `pose_sync=off`, one from before `pose_sync_contest` (where contests can start) `pose_sync_contest=off`,
+    one without a prior from before its own `pose_sync_trust` default `pose_sync_trust=both`.
     """
     if spec["method"] == "imported":  # maps made elsewhere: the name they were scored under
         return f"{spec['config'].get('name') or 'maps'} (imported)"
@@ -44,6 +46,9 @@ def run_label(spec: dict) -> str:
         defaults.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
         defaults.setdefault("pose_sync", DEFAULT_POSE_SYNC)
         config.setdefault("pose_sync", POSE_SYNC_BEFORE)
+        if config.get("align_prior", "none") == "none" and config["pose_sync"] == "on":
+            defaults.setdefault("pose_sync_trust", NO_PRIOR_SYNC_TRUST)
+            config.setdefault("pose_sync_trust", SYNC_TRUST_BEFORE)
         if contests_possible(config.get("align_prior", "none"), config.get("pose_contest", DEFAULT_POSE_CONTEST)):
             defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
             config.setdefault("contest_pick", CONTEST_PICK_BEFORE)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from eval.align import random_rotation
-from eval.pose_sync import SYNC_FAR_DEG, angle_between, sync_override, synchronise_collection
+from eval.pose_sync import SYNC_FAR_DEG, angle_between, sync_override, sync_rule, synchronise_collection
 
 
 def _about(axis, degrees: float) -> np.ndarray:
@@ -202,3 +202,23 @@ def test_where_a_contest_can_start_the_collection_contests_the_choice_instead_of
     assert "pose_sync_contest" not in plan_run("synthetic", "snk", {"align": "auto", "align_prior": "none"}, out=tmp_path).cfg
     with pytest.raises(ValueError, match="pose_sync_contest"):
         plan_run("synthetic", "snk", {"align": "auto", "pose_sync_contest": "maybe"}, out=tmp_path)
+
+
+def test_without_a_prior_a_run_trusts_the_shapes_support_by_default(tmp_path):
+    """Arbitrary poses (no prior) default to `pose_sync_trust=support`, the rule text says so, and a run
+    from before that default is labelled `pose_sync_trust=both`; data stored upright keep `both`, and a
+    run without the synchronisation has no trust at all."""
+    from eval.runner import plan_run
+    from reports.tables import run_label
+
+    spec = plan_run("synthetic", "snk", {"align_prior": "none"}, out=tmp_path).spec
+    assert spec["config"]["pose_sync_trust"] == "support" and spec["pose_sync_rule"] == sync_rule("support")
+    assert run_label(spec) == "snk[align_prior=none]"
+    before = {**spec, "config": {k: v for k, v in spec["config"].items() if k != "pose_sync_trust"}}
+    assert run_label(before) == "snk[align_prior=none,pose_sync_trust=both]"
+    asked = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync_trust": "both"}, out=tmp_path).spec
+    assert asked["pose_sync_rule"] == sync_rule("both") and run_label(asked) == run_label(before)
+    upright = plan_run("synthetic", "snk", out=tmp_path).spec
+    assert "pose_sync_trust" not in upright["config"] and upright["pose_sync_rule"] == sync_rule("both")
+    off = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync": "off"}, out=tmp_path).spec
+    assert "pose_sync_trust" not in off["config"] and "pose_sync_rule" not in off
