@@ -79,9 +79,9 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         check_trust(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
         if contests_possible(cfg["align_prior"], cfg["pose_contest"]):
             cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
-            if cfg["pose_sync"] == "on":
-                cfg.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
-        if cfg.get("pose_sync_contest") == "on":  # asked for where the rule itself holds no contest
+        if cfg["pose_sync"] == "on":
+            cfg.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
+        if cfg.get("pose_sync_contest") == "on":  # also where the rule itself holds no contest
             cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
         if cfg.get("pose_sync_contest", DEFAULT_SYNC_CONTEST) not in SYNC_CONTEST_MODES:
             raise ValueError(f"unknown pose_sync_contest {cfg['pose_sync_contest']!r}; "

@@ -10,8 +10,8 @@ of their other pairs, takes the candidate the collection points to. Under `pose_
 (the default without a prior, measured on SMAL_r and turned SCAPE_r training pairs) one such shape is
 enough where the other's pairs, whatever they chose, each hold a candidate close to what the
 collection says of it: a shape whose own choices are mostly wrong but whose hypotheses agree with the
-collection. Where the run can hold a contest (data stored upright), the collection's
-candidate contests the pair's choice instead of replacing it (`pose_sync_contest`, eval.align). No
+collection. By default the collection's candidate contests the pair's choice instead of replacing it
+(`pose_sync_contest`, eval.align): SNK is fitted from both and the run's `contest_pick` keeps one. No
 ground truth is involved, and a pair's record does not depend on which pairs a run evaluates (the graph
 is the split's, not the run's). Measured in docs/experiments.md (sections 57-63).
 """

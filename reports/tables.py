@@ -52,9 +52,11 @@ def run_label(spec: dict) -> str:
         if contests_possible(config.get("align_prior", "none"), config.get("pose_contest", DEFAULT_POSE_CONTEST)):
             defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
             config.setdefault("contest_pick", CONTEST_PICK_BEFORE)
-            if config["pose_sync"] == "on":
-                defaults.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
-                config.setdefault("pose_sync_contest", SYNC_CONTEST_BEFORE)
+        if config["pose_sync"] == "on":
+            defaults.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
+            config.setdefault("pose_sync_contest", SYNC_CONTEST_BEFORE)
+            if config["pose_sync_contest"] == "on":  # the contest's pick, where the rule itself holds none
+                defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
     diff = [f"{k}={v}" for k, v in sorted(config.items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":

@@ -171,8 +171,8 @@ def test_runs_from_before_the_option_are_labelled_as_run_without_it(tmp_path):
 def test_where_a_contest_can_start_the_collection_contests_the_choice_instead_of_replacing_it(tmp_path):
     """Under the upright prior a contest can start: by default (`pose_sync_contest=on`) the collection's
     candidate and the rule's choice are both fitted and the run's contest_pick decides; with `off` the
-    candidate replaces the choice with no contest. Without a prior nothing changes, so the option is
-    not part of such a run's configuration."""
+    candidate replaces the choice with no contest. Without a prior, where the rule itself holds no
+    contest, the collection's contest is the default too and brings its contest_pick."""
     from eval.align import align_source, auto_hypotheses, rotated
     from eval.runner import plan_run
     from eval.shapes import Shape
@@ -199,7 +199,18 @@ def test_where_a_contest_can_start_the_collection_contests_the_choice_instead_of
     assert upright.cfg["pose_sync_contest"] == "on" and "pose_sync_contest" not in run_label(upright.spec)
     before = {**upright.spec, "config": {k: v for k, v in upright.cfg.items() if k != "pose_sync_contest"}}
     assert "pose_sync_contest=off" in run_label(before)
-    assert "pose_sync_contest" not in plan_run("synthetic", "snk", {"align": "auto", "align_prior": "none"}, out=tmp_path).cfg
+    free = plan_run("synthetic", "snk", {"align": "auto", "align_prior": "none"}, out=tmp_path)
+    assert free.cfg["pose_sync_contest"] == "on" and free.cfg["contest_pick"] == "orientation"
+    assert run_label(free.spec) == "snk[align_prior=none]"
+    old = {**free.spec, "config": {k: v for k, v in free.cfg.items() if k not in ("pose_sync_contest", "contest_pick")}}
+    assert run_label(old) == "snk[align_prior=none,pose_sync_contest=off]"
+    free_info = auto_hypotheses(s1, s2, "none")
+    free_cands = {k: np.asarray(c["rotation"]) for k, c in free_info["align_candidates"].items()}
+    far = max(free_cands, key=lambda k: angle_between(free_cands[k], free_cands[free_info["align_choice"]]))
+    free_sync = {**sync, "rotations": {"b": free_cands[far], "a": np.eye(3)}}
+    *_, free_contest = align_source("auto", s1, s2, {}, "none", sync=free_sync, sync_contest=True)
+    assert free_contest["align_sync"]["applied"] and free_contest["align_sync"]["contested"]
+    assert {far, free_info["align_choice"]} <= set(free_contest["align_contest"])
     with pytest.raises(ValueError, match="pose_sync_contest"):
         plan_run("synthetic", "snk", {"align": "auto", "pose_sync_contest": "maybe"}, out=tmp_path)
 
