@@ -14,8 +14,16 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, WKS_MODES,
                     contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
-from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_TRUST, POSE_SYNC_MODES,
-                        SYNC_CONTEST_MODES, check_trust, sync_rule)
+from .align import CONTEST_PICK_BEFORE
+from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE,
+                        POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES, SYNC_TRUST_BEFORE, check_trust, sync_rule)
+
+# What `align=auto` sets where a configuration leaves an option out: today's defaults, and what runs
+# stored before each option ran with (for their labels). Which options apply depends on the others.
+AUTO_DEFAULTS = {"pose_contest": DEFAULT_POSE_CONTEST, "pose_sync": DEFAULT_POSE_SYNC, "pose_sync_trust": NO_PRIOR_SYNC_TRUST,
+                 "pose_sync_contest": DEFAULT_SYNC_CONTEST, "contest_pick": DEFAULT_CONTEST_PICK}
+AUTO_BEFORE = {"pose_contest": DEFAULT_POSE_CONTEST, "pose_sync": POSE_SYNC_BEFORE, "pose_sync_trust": SYNC_TRUST_BEFORE,
+               "pose_sync_contest": SYNC_CONTEST_BEFORE, "contest_pick": CONTEST_PICK_BEFORE}
 
 
 @dataclass(frozen=True)
@@ -70,19 +78,10 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
-        cfg.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
-        cfg.setdefault("pose_sync", DEFAULT_POSE_SYNC)
+        cfg.update(fill_auto(cfg, AUTO_DEFAULTS))
         if cfg["pose_sync"] not in POSE_SYNC_MODES:
             raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")
-        if cfg["pose_sync"] == "on" and cfg["align_prior"] == "none":  # arbitrary poses: its own default
-            cfg.setdefault("pose_sync_trust", NO_PRIOR_SYNC_TRUST)
         check_trust(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
-        if contests_possible(cfg["align_prior"], cfg["pose_contest"]):
-            cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
-        if cfg["pose_sync"] == "on":
-            cfg.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
-        if cfg.get("pose_sync_contest") == "on":  # also where the rule itself holds no contest
-            cfg.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
         if cfg.get("pose_sync_contest", DEFAULT_SYNC_CONTEST) not in SYNC_CONTEST_MODES:
             raise ValueError(f"unknown pose_sync_contest {cfg['pose_sync_contest']!r}; "
                              f"choose from {', '.join(SYNC_CONTEST_MODES)}")
@@ -114,6 +113,33 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         spec["helpers"] = helpers
     return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
                    store.run_dir(store.results_root(out), spec), spec, notes, options or RunOptions())
+
+
+def auto_options(cfg: dict, fill: dict) -> list[str]:
+    """The `auto` options that apply to `cfg` (its prior resolved), those it leaves out read from `fill`:
+    the trust where the collection runs without a prior, the collection's contest where it runs, the
+    contest's pick where a contest can start (the rule's, or the collection's)."""
+    prior = cfg.get("align_prior", "none")
+    sync = cfg.get("pose_sync", fill["pose_sync"])
+    keys = ["pose_contest", "pose_sync"]
+    if sync == "on":
+        keys += ["pose_sync_contest"] + (["pose_sync_trust"] if prior == "none" else [])
+    sync_contest = cfg.get("pose_sync_contest", fill["pose_sync_contest"] if sync == "on" else None)
+    if contests_possible(prior, cfg.get("pose_contest", fill["pose_contest"])) or sync_contest == "on":
+        keys.append("contest_pick")
+    return keys
+
+
+def fill_auto(cfg: dict, fill: dict) -> dict:
+    """`cfg` with the `auto` options that apply to it and that it leaves out set from `fill`
+    (AUTO_DEFAULTS for a new run, AUTO_BEFORE for a run stored before the options)."""
+    return {**{k: fill[k] for k in auto_options(cfg, fill)}, **cfg}
+
+
+def auto_defaults_for(cfg: dict) -> dict:
+    """Today's default of each `auto` option that applies to a run making `cfg`'s own choices: what a run
+    label compares a stored run with."""
+    return {k: AUTO_DEFAULTS[k] for k in auto_options(cfg, AUTO_DEFAULTS)}
 
 
 def helper_configs(cfg: dict) -> dict:

@@ -9,11 +9,10 @@ import numpy as np
 import pandas as pd
 
 from eval import store
-from eval.align import CONTEST_PICK_BEFORE, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, contests_possible, resolve_prior
+from eval.align import resolve_prior
 from eval.matchers import available, get_matcher
 from eval.metrics import summarise_run
-from eval.pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, SYNC_CONTEST_BEFORE,
-                            SYNC_TRUST_BEFORE)
+from eval.plan import AUTO_BEFORE, auto_defaults_for, fill_auto
 from protocols import ABLATIONS_QUOTED, LATER, PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
@@ -43,20 +42,9 @@ def run_label(spec: dict) -> str:
             defaults["align_prior"] = resolve_prior(defaults.get("align_prior", "protocol"), get_protocol(spec["dataset"]))
         except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
             pass
-        defaults.setdefault("pose_contest", DEFAULT_POSE_CONTEST)
-        defaults.setdefault("pose_sync", DEFAULT_POSE_SYNC)
-        config.setdefault("pose_sync", POSE_SYNC_BEFORE)
-        if config.get("align_prior", "none") == "none" and config["pose_sync"] == "on":
-            defaults.setdefault("pose_sync_trust", NO_PRIOR_SYNC_TRUST)
-            config.setdefault("pose_sync_trust", SYNC_TRUST_BEFORE)
-        if contests_possible(config.get("align_prior", "none"), config.get("pose_contest", DEFAULT_POSE_CONTEST)):
-            defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
-            config.setdefault("contest_pick", CONTEST_PICK_BEFORE)
-        if config["pose_sync"] == "on":
-            defaults.setdefault("pose_sync_contest", DEFAULT_SYNC_CONTEST)
-            config.setdefault("pose_sync_contest", SYNC_CONTEST_BEFORE)
-            if config["pose_sync_contest"] == "on":  # the contest's pick, where the rule itself holds none
-                defaults.setdefault("contest_pick", DEFAULT_CONTEST_PICK)
+        config = fill_auto(config, AUTO_BEFORE)  # a run from before an option: what it ran with
+        for key, value in auto_defaults_for(config).items():
+            defaults.setdefault(key, value)
     diff = [f"{k}={v}" for k, v in sorted(config.items()) if defaults.get(k, object()) != v]
     label = spec["method"] + (f"[{','.join(diff)}]" if diff else "")
     if spec.get("geodesic", "heat") != "heat":
