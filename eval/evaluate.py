@@ -126,7 +126,8 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
                                                         plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST), plan.pose_sync,
                                                         plan.cfg.get("pose_sync_trust"),
                                                         plan.cfg.get("pose_sync_contest") == "on")
-                align_info["align_s"] = time.perf_counter() - t1
+                # eigenpairs the alignment computed count as preprocessing (below), not twice
+                align_info["align_s"] = time.perf_counter() - t1 - sum(s.timings.get("spectral_now_s", 0.0) for s in (s1, s2))
             out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}

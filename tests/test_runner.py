@@ -226,6 +226,26 @@ def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
     assert abs(totals["cold"] - totals["warm"]) < 4.0, totals  # counted twice: 10 s longer; margin for a loaded machine
 
 
+def test_eigenpairs_computed_by_the_alignment_are_not_also_alignment_seconds(tmp_path, monkeypatch):
+    """Eigenpairs that `align=auto` computes (an empty cache) are preprocessing; the alignment's own
+    seconds leave them out, so the parts of a pair's time add up to no more than its total."""
+    import time
+
+    from eval import cache, shapes
+
+    slow = shapes.laplacian_eigen
+    monkeypatch.setattr(shapes, "laplacian_eigen", lambda *a, **k: (time.sleep(3.0), slow(*a, **k))[1])
+    monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
+    cache.clear_memo()
+    plan = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync": "off"}, pairs=1, out=tmp_path)
+    execute(plan, progress=False)
+    row = next(iter(store.load_rows(plan.rdir)))
+    assert row["timings"]["preprocess_s"] > 6.0  # two shapes, three seconds each
+    align_s = row["info"]["align_s"]
+    assert 0.0 <= align_s < 3.0, align_s  # counted twice: over six seconds
+    assert align_s + row["timings"]["preprocess_s"] <= row["timings"]["total_s"] + 1e-6, (align_s, row["timings"])
+
+
 def test_zoomout_reads_the_stored_wks_map_and_counts_its_seconds(tmp_path, monkeypatch):
     """`zoomout` after `wks` on the same pair reads the stored `wks` map instead of fitting it again,
     gives the map it would compute, and counts the map's recorded seconds in its own match time; other
