@@ -118,6 +118,10 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         seed_everything(int(plan.cfg.get("seed", 0)))
         for s in (s1, s2):  # shapes are shared between pairs (eval.datasets): this pair's computing only
             s.timings.pop("spectral_now_s", None)
+
+        def spectral_now() -> float:  # seconds of the eigenpairs this pair has computed so far (cached ones: none)
+            return s1.timings.get("spectral_now_s", 0.0) + s2.timings.get("spectral_now_s", 0.0)
+
         with PeakRSS(options.timeout_s, options.max_mem_mb) as mem:
             t1 = time.perf_counter()
             s1_in, s2_in, align_info = s1, s2, {}
@@ -127,15 +131,14 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
                                                         plan.cfg.get("pose_sync_trust"),
                                                         plan.cfg.get("pose_sync_contest") == "on")
                 # eigenpairs the alignment computed count as preprocessing (below), not twice
-                align_info["align_s"] = time.perf_counter() - t1 - sum(s.timings.get("spectral_now_s", 0.0) for s in (s1, s2))
+                align_info["align_s"] = time.perf_counter() - t1 - spectral_now()
             out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}
         # Spectral operators count as preprocessing at the cost they had when computed, cached or not;
         # computed in this pair, that cost lies inside the match's wall time and is taken out of it.
         spectral_s = s1.timings.get("spectral_s", 0.0) + s2.timings.get("spectral_s", 0.0)
-        spectral_now = s1.timings.get("spectral_now_s", 0.0) + s2.timings.get("spectral_now_s", 0.0)
-        match_wall -= spectral_now
+        match_wall -= spectral_now()
         # Work read back from the cache instead of redone (a stored wks map) counts at its recorded cost.
         align_reused = float(align_info.get("align_map", {}).get("reused_s", 0.0))
         if "align_s" in info:

@@ -11,10 +11,9 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST, WKS_MODES,
-                    contests_possible, resolve_prior)
+from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST,
+                    WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
-from .align import CONTEST_PICK_BEFORE
 from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE,
                         POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES, SYNC_TRUST_BEFORE, check_trust, sync_rule)
 
@@ -78,7 +77,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
-        cfg.update(fill_auto(cfg, AUTO_DEFAULTS))
+        cfg = fill_auto(cfg, AUTO_DEFAULTS)
         if cfg["pose_sync"] not in POSE_SYNC_MODES:
             raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")
         check_trust(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
