@@ -5,19 +5,23 @@ oracle than each pair's own rule? Measured on the pairs of a split, against the 
         --edges 160 [--sample 60] [--rotate] --out FILE.jsonl
     python bench/pose_sync.py score FILE.jsonl [FILE.jsonl ...] [--min-agreement 0.5] [--far-deg 45] [--trust both]
     SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_sync.py fit FILE.jsonl --out FITS.jsonl [--part 0/2] \
-        [--trust support] [--only-beyond both]
+        [--trust support] [--only-beyond both] [--fitted DEG --limit N]
 
 `collect` stores, for every pair of the split (or `--edges` random ones, plus `--sample` pairs of its
 spread sample), `auto`'s hypotheses and choice (no ground truth) and the oracle rotation; it resumes
 from FILE. `--rotate` turns every shape by a rotation of its own, seeded by its name and the same in
 each of its pairs (regime ii: only the no-prior rule applies). `score` synchronises each file's pairs as
-a run does and prints, for the rule's choice, the synchronised choice and the best candidate (which
-needs the truth), the angle from the oracle: mean, median, pairs over 30 and over 90 degrees; then how
-many pairs the synchronisation overrides, mends (over 30 degrees before, within after) and breaks.
+a run does and prints, for the rule's choice, the synchronised choice, the collection's fitted rotation
+(`pose_sync_pose=fitted`), the oracle rotations synchronised (how consistent a pose a shape is) and the
+best candidate (the last two need the truth), the angle from the oracle: mean, median, pairs over 30
+and over 90 degrees; then how many pairs the synchronisation overrides, mends (over 30 degrees before,
+within after) and breaks.
 `fit` runs `snk` (defaults, no alignment of its own) on every pair the synchronisation overrides, from
 the rule's choice and from the collection's, as a run would pose them, and prints both errors (training
 pairs: the error needs the truth); one line of FITS a fit, resumed; `--part K/N` fits every N-th pair;
-`--only-beyond T` fits only the pairs that `--trust` overrides and trust T does not.
+`--only-beyond T` fits only the pairs that `--trust` overrides and trust T does not; `--fitted DEG`
+instead fits, from the rule's choice and from the fitted rotation, a seeded random sample (`--limit`)
+of the pairs where the two lie at least DEG degrees apart.
 """
 
 from __future__ import annotations
@@ -66,13 +70,26 @@ def collect(args) -> None:
             fh.write(json.dumps(row) + "\n")
 
 
+def fitted_relative(rows: list[dict], sync: dict) -> dict:
+    """{pair: the collection's fitted rotation of the pair} (eval.pose_sync.fitted_rotations; None where a
+    shape has none), as `pose_sync_pose=fitted` poses it."""
+    from eval.pose_sync import fitted_pose, fitted_rotations
+
+    fitted = {"fitted_rotations": fitted_rotations({r["pair"]: r for r in rows}, sync)}
+    return {r["pair"]: fitted_pose(r["source"], r["target"], fitted) for r in rows}
+
+
 def summary(rows: list[dict], **rule) -> dict:
     """Degrees from the oracle of the rule's choice, the synchronised choice and the best candidate;
     `rule`: sync_override's settings (far_deg, min_agreement) where they are not the defaults."""
-    from eval.pose_sync import angle_between, sync_override, synchronise_collection
+    from eval.pose_sync import angle_between, sync_override, synchronise, synchronise_collection
 
     sync = synchronise_collection({r["pair"]: r for r in rows})
-    off = {"rule": [], "synchronised": [], "best candidate": []}
+    smooth = fitted_relative(rows, sync)
+    names = sorted(sync["rotations"])
+    idx = {n: i for i, n in enumerate(names)}
+    A_oracle = synchronise(len(names), [(idx[r["source"]], idx[r["target"]], np.asarray(r["oracle"]), 1.0) for r in rows])
+    off = {"rule": [], "synchronised": [], "fitted": [], "oracle synchronised": [], "best candidate": []}
     applied = 0
     for r in rows:
         verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, **rule)
@@ -81,6 +98,8 @@ def summary(rows: list[dict], **rule) -> dict:
         R_oracle = np.asarray(r["oracle"])
         off["rule"].append(angle_between(np.asarray(r["candidates"][r["choice"]]), R_oracle))
         off["synchronised"].append(angle_between(np.asarray(r["candidates"][name]), R_oracle))
+        off["fitted"].append(angle_between(smooth[r["pair"]], R_oracle) if smooth[r["pair"]] is not None else np.nan)
+        off["oracle synchronised"].append(angle_between(A_oracle[idx[r["source"]]] @ A_oracle[idx[r["target"]]].T, R_oracle))
         off["best candidate"].append(min(angle_between(np.asarray(R), R_oracle) for R in r["candidates"].values()))
     off = {k: np.asarray(v) for k, v in off.items()}
     return {"off": off, "applied": applied, "mended": int(((off["rule"] > 30) & (off["synchronised"] <= 30)).sum()),
@@ -98,7 +117,8 @@ def score(args) -> None:
         print(f"{name}{' under per-shape random rotations' if rot else ''}: {len(rs)} pairs over {s['shapes']} "
               "shapes; degrees from the oracle: mean, median, pairs over 30, over 90")
         for label, v in s["off"].items():
-            print(f"  {label:<24} {v.mean():6.1f} {np.median(v):6.1f} {int((v > 30).sum()):4d} {int((v > 90).sum()):4d}")
+            n = "" if np.isfinite(v).all() else f"  ({int(np.isfinite(v).sum())} pairs whose shapes have one)"
+            print(f"  {label:<24} {np.nanmean(v):6.1f} {np.nanmedian(v):6.1f} {int((v > 30).sum()):4d} {int((v > 90).sum()):4d}{n}")
         print(f"  overridden {s['applied']}: mended {s['mended']}, broken {s['broken']}")
 
 
@@ -114,7 +134,16 @@ def fit(args) -> None:
     rows = [json.loads(line) for line in Path(args.file).read_text().splitlines()]
     sync = synchronise_collection({r["pair"]: r for r in rows})
     todo = []
-    for r in rows:
+    if args.fitted:  # the pairs whose fitted rotation lies at least that far from the rule's choice
+        smooth = fitted_relative(rows, sync)
+        for r in rows:
+            R = smooth[r["pair"]]
+            if R is not None and angle_between(R, np.asarray(r["candidates"][r["choice"]])) >= args.fitted:
+                r["candidates"]["collection"] = R.tolist()
+                todo.append((r, "collection"))
+        order = np.random.default_rng(0).permutation(len(todo))  # a seeded random sample, not the first shapes'
+        todo = [todo[i] for i in order[:args.limit or len(todo)]]
+    for r in rows if not args.fitted else []:
         verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust=args.trust)
         beyond = args.only_beyond and sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync,
                                                     trust=args.only_beyond)["applied"]
@@ -187,6 +216,10 @@ def main() -> None:
     f.add_argument("--trust", choices=SYNC_TRUST_MODES, default=DEFAULT_SYNC_TRUST)
     f.add_argument("--only-beyond", choices=SYNC_TRUST_MODES, default=None,
                    help="fit only the pairs --trust overrides and this trust does not")
+    f.add_argument("--fitted", type=float, default=0.0, metavar="DEG",
+                   help="instead: fit a seeded random sample of the pairs whose fitted rotation (pose_sync_pose=fitted) "
+                        "lies at least DEG degrees from the rule's choice, from both")
+    f.add_argument("--limit", type=int, default=0, help="with --fitted: at most this many pairs (0: all)")
     args = ap.parse_args()
     {"collect": collect, "score": score, "fit": fit}[args.cmd](args)
 

@@ -199,7 +199,8 @@ def resolve_prior(prior: str, entry: dict) -> str:
 
 def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
                  contest: str = DEFAULT_POSE_CONTEST, sync: dict | None = None,
-                 sync_trust: str | None = None, sync_contest: bool = False) -> tuple[object, object, dict]:
+                 sync_trust: str | None = None, sync_contest: bool = False,
+                 sync_pose: str = "candidate") -> tuple[object, object, dict]:
     """(shape 1, shape 2) as the matcher should see them, and what to record (candidates, scores, choice).
 
     Only `auto` without a prior touches shape 1: the pair is turned into the target's canonical frame,
@@ -207,7 +208,10 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     (eval.pose_sync.synchronise_collection over the split), a choice the collection overrides is replaced
     by the collection's candidate (`sync_trust`: eval.pose_sync.sync_override's `trust`), and no contest
     starts; with `sync_contest`, the collection's candidate instead contests the rule's choice (and the
-    rule's own contest), and the run's `contest_pick` decides between the fits.
+    rule's own contest), and the run's `contest_pick` decides between the fits. With `sync_pose="fitted"`
+    the collection's pose is instead its fitted rotations' (eval.pose_sync.fitted_pose), recorded as the
+    candidate `collection`: it replaces the rule's choice, or contests it where the two lie more than
+    SYNC_FAR_DEG apart and `sync_contest` is set.
     """
     if mode == "none":
         return shape1, shape2, {"align": "none"}
@@ -223,6 +227,10 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
         R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[out["p2p_21"]])
         return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
                                             "align_map": dict(out.get("info", {}))}
+    if sync is not None and sync_pose == "fitted":
+        from .pose_sync import fitted_pose
+
+        return fitted_alignment(shape1, shape2, prior, contest, fitted_pose(shape2.name, shape1.name, sync), sync_contest)
     info = auto_hypotheses(shape1, shape2, prior, contest)
     if sync is not None:
         from .pose_sync import DEFAULT_SYNC_TRUST, sync_override
@@ -241,9 +249,32 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     return (*pose_shapes(shape1, shape2, info, info["align_choice"]), info)
 
 
-def auto_hypotheses(shape1, shape2, prior: str = "none", contest: str = DEFAULT_POSE_CONTEST) -> dict:
+def fitted_alignment(shape1, shape2, prior: str, contest: str, fitted: np.ndarray | None,
+                     sync_contest: bool) -> tuple[object, object, dict]:
+    """`align_source` under the collection's fitted rotations: the pair's hypotheses with the collection's
+    rotation as `collection`, which replaces the rule's choice, or contests it (and the rule's own
+    contest) where they lie more than SYNC_FAR_DEG apart and `sync_contest` is set. Without a fitted
+    rotation for both shapes the rule's choice stands."""
+    from .pose_sync import SYNC_FAR_DEG, angle_between
+
+    name = "collection"
+    info = auto_hypotheses(shape1, shape2, prior, contest, None if fitted is None else {name: fitted})
+    if fitted is not None:
+        rule = info["align_choice"]
+        between = angle_between(info["align_candidates"][rule]["rotation"], fitted)
+        contested = bool(sync_contest and between > SYNC_FAR_DEG)
+        rivals = [name, rule, *info["align_contest"]] if contested else []
+        info.update({"align_choice": name, "align_rotation": fitted.tolist(), "align_contest": list(dict.fromkeys(rivals))})
+        info["align_sync"] = {"rule_choice": rule, "collection_choice": name, "pose": "fitted",
+                              "degrees_between": between, "applied": True, "contested": contested}
+    return (*pose_shapes(shape1, shape2, info, info["align_choice"]), info)
+
+
+def auto_hypotheses(shape1, shape2, prior: str = "none", contest: str = DEFAULT_POSE_CONTEST,
+                    extra: dict | None = None) -> dict:
     """`auto`'s record of one pair, before any synchronisation: every hypothesis with its score, its
-    angle from the stored pose and its rotation, the rule's choice and the contest it leaves."""
+    angle from the stored pose and its rotation, the rule's choice and the contest it leaves. `extra`
+    {name: rotation} (the collection's) is scored and recorded beside them, outside the rule's choice."""
     from .matchers import resolve_config, run_matcher
 
     out = run_matcher("wks", shape1, shape2, resolve_config("wks", ALIGN_WKS))
@@ -253,6 +284,9 @@ def auto_hypotheses(shape1, shape2, prior: str = "none", contest: str = DEFAULT_
     scores = {name: rms_residual(x2, x1[direct], R) for name, R in cands.items()}
     angles = {name: rotation_angle(Rc) for name, Rc in cands.items()}
     choice, contest = choose_pose(scores, prior, angles, contest)
+    for name, R in (extra or {}).items():
+        cands[name] = np.asarray(R, float)
+        scores[name], angles[name] = rms_residual(x2, x1[direct], cands[name]), rotation_angle(cands[name])
     info = {"align": "auto", "align_prior": prior, "align_choice": choice, "align_rotation": cands[choice].tolist(),
             "align_candidates": {name: {"score": scores[name], "degrees_from_stored": angles[name],
                                         "rotation": Rc.tolist()} for name, Rc in cands.items()},

@@ -19,6 +19,7 @@ from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
 from .matchers import MatchContext, load_plugins, run_matcher, warm_up
 from .metrics import pair_errors, pair_summary
+from .pose_sync import SYNC_POSE_BEFORE
 from .plan import RunOptions, RunPlan
 from .provenance import versions
 
@@ -129,7 +130,8 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
                 s1_in, s2_in, align_info = align_source(plan.cfg["align"], s1, s2, gt, plan.cfg.get("align_prior", "none"),
                                                         plan.cfg.get("pose_contest", DEFAULT_POSE_CONTEST), plan.pose_sync,
                                                         plan.cfg.get("pose_sync_trust"),
-                                                        plan.cfg.get("pose_sync_contest") == "on")
+                                                        plan.cfg.get("pose_sync_contest") == "on",
+                                                        plan.cfg.get("pose_sync_pose", SYNC_POSE_BEFORE))
                 # eigenpairs the alignment computed count as preprocessing (below), not twice
                 align_info["align_s"] = time.perf_counter() - t1 - spectral_now()
             out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)

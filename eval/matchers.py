@@ -141,7 +141,8 @@ def parse_value(text: str):
 
 
 # Options the harness reads beside a matcher's own `align` (eval.align): accepted for any such matcher.
-HARNESS_ALIGN_OPTIONS = ("align_prior", "pose_contest", "contest_pick", "pose_sync", "pose_sync_trust", "pose_sync_contest")
+HARNESS_ALIGN_OPTIONS = ("align_prior", "pose_contest", "contest_pick", "pose_sync", "pose_sync_trust", "pose_sync_contest",
+                         "pose_sync_pose")
 
 
 def resolve_config(name: str, sets: dict | None = None) -> dict:

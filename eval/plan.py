@@ -14,15 +14,18 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST,
                     WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
-from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE,
-                        POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES, SYNC_TRUST_BEFORE, check_trust, sync_rule)
+from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
+                        NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES,
+                        SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, check_trust, sync_rule)
 
 # What `align=auto` sets where a configuration leaves an option out: today's defaults, and what runs
 # stored before each option ran with (for their labels). Which options apply depends on the others.
 AUTO_DEFAULTS = {"pose_contest": DEFAULT_POSE_CONTEST, "pose_sync": DEFAULT_POSE_SYNC, "pose_sync_trust": NO_PRIOR_SYNC_TRUST,
-                 "pose_sync_contest": DEFAULT_SYNC_CONTEST, "contest_pick": DEFAULT_CONTEST_PICK}
+                 "pose_sync_contest": DEFAULT_SYNC_CONTEST, "pose_sync_pose": DEFAULT_SYNC_POSE,
+                 "contest_pick": DEFAULT_CONTEST_PICK}
 AUTO_BEFORE = {"pose_contest": DEFAULT_POSE_CONTEST, "pose_sync": POSE_SYNC_BEFORE, "pose_sync_trust": SYNC_TRUST_BEFORE,
-               "pose_sync_contest": SYNC_CONTEST_BEFORE, "contest_pick": CONTEST_PICK_BEFORE}
+               "pose_sync_contest": SYNC_CONTEST_BEFORE, "pose_sync_pose": SYNC_POSE_BEFORE,
+               "contest_pick": CONTEST_PICK_BEFORE}
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         if cfg.get("pose_sync_contest", DEFAULT_SYNC_CONTEST) not in SYNC_CONTEST_MODES:
             raise ValueError(f"unknown pose_sync_contest {cfg['pose_sync_contest']!r}; "
                              f"choose from {', '.join(SYNC_CONTEST_MODES)}")
+        if cfg.get("pose_sync_pose", DEFAULT_SYNC_POSE) not in SYNC_POSE_MODES:
+            raise ValueError(f"unknown pose_sync_pose {cfg['pose_sync_pose']!r}; choose from {', '.join(SYNC_POSE_MODES)}")
         if cfg.get("contest_pick", DEFAULT_CONTEST_PICK) not in CONTEST_PICKS:
             raise ValueError(f"unknown contest_pick {cfg['contest_pick']!r}; choose from {', '.join(CONTEST_PICKS)}")
     all_p, notes = ds.all_pairs(entry, root, split)
@@ -123,22 +128,32 @@ def auto_options(cfg: dict, fill: dict) -> list[str]:
     keys = ["pose_contest", "pose_sync"]
     if sync == "on":
         keys += ["pose_sync_contest"] + (["pose_sync_trust"] if prior == "none" else [])
+        # without a prior the default is still what runs did before the option: it joins a key only where set
+        if prior != "none" or "pose_sync_pose" in cfg:
+            keys.append("pose_sync_pose")
     sync_contest = cfg.get("pose_sync_contest", fill["pose_sync_contest"] if sync == "on" else None)
     if contests_possible(prior, cfg.get("pose_contest", fill["pose_contest"])) or sync_contest == "on":
         keys.append("contest_pick")
     return keys
 
 
+def fill_value(key: str, cfg: dict, fill: dict):
+    """What `fill` sets `key` to for `cfg`: the collection's pose has a default of its own without a prior."""
+    if key == "pose_sync_pose" and cfg.get("align_prior", "none") == "none":
+        return NO_PRIOR_SYNC_POSE
+    return fill[key]
+
+
 def fill_auto(cfg: dict, fill: dict) -> dict:
     """`cfg` with the `auto` options that apply to it and that it leaves out set from `fill`
     (AUTO_DEFAULTS for a new run, AUTO_BEFORE for a run stored before the options)."""
-    return {**{k: fill[k] for k in auto_options(cfg, fill)}, **cfg}
+    return {**{k: fill_value(k, cfg, fill) for k in auto_options(cfg, fill)}, **cfg}
 
 
 def auto_defaults_for(cfg: dict) -> dict:
     """Today's default of each `auto` option that applies to a run making `cfg`'s own choices: what a run
     label compares a stored run with."""
-    return {k: AUTO_DEFAULTS[k] for k in auto_options(cfg, AUTO_DEFAULTS)}
+    return {k: fill_value(k, cfg, AUTO_DEFAULTS) for k in auto_options(cfg, AUTO_DEFAULTS)}
 
 
 def helper_configs(cfg: dict) -> dict:

@@ -38,6 +38,14 @@ SYNC_TRUST_MODES = ("support", "both")
 DEFAULT_SYNC_TRUST = "both"  # data stored upright, where the collection contests (the fits of `support` there: unmeasured)
 NO_PRIOR_SYNC_TRUST = "support"  # arbitrary poses (no prior): measured on SMAL_r and turned SCAPE_r training pairs
 SYNC_TRUST_BEFORE = "both"  # what runs stored before the per-regime default ran with
+# What the collection hands a pair it overrides: the nearest of the pair's own candidates, or the relative
+# rotation of one rotation a shape refitted to the pairs' rigid fits themselves (`fitted`, fitted_rotations).
+SYNC_POSE_MODES = ("candidate", "fitted")
+DEFAULT_SYNC_POSE = "fitted"  # on data stored upright: measured on SCAPE_r and FAUST_r training pairs
+NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` unmeasured there
+SYNC_POSE_BEFORE = "candidate"
+SYNC_FIT_NAME = "fit"  # the hypothesis the fitted rotations follow: the plain rigid fit on the mirror-checked map
+SYNC_FIT_INLIER_DEG = 30.0  # a pair's fit counts where it lies this close to what the shapes imply
 SYNC_RULE = (f"spectral rotation synchronisation over the split's pairs (at most {SYNC_MAX_PAIRS}); a choice over "
              f"{SYNC_FAR_DEG:g} degrees from the collection's candidate is replaced where both shapes agree with "
              f">= {SYNC_MIN_AGREEMENT:g} of their pairs (within {SYNC_INLIER_DEG:g} degrees)")
@@ -111,6 +119,54 @@ def synchronise_collection(records: dict, rounds: int = 10) -> dict:
     return {"rotations": {n: A[i] for n, i in idx.items()},
             "agreement": {s: float(np.mean(v)) for s, v in agree.items()},
             "support": {s: float(np.mean(v)) for s, v in support.items()}}
+
+
+def fitted_rotations(records: dict, sync: dict, inlier_deg: float = SYNC_FIT_INLIER_DEG, rounds: int = 10) -> dict:
+    """{shape: A} refitted to the pairs' rigid fits (SYNC_FIT_NAME) rather than to their discrete choices:
+    from the collection's rotations (synchronise_collection), rounds that keep each pair's fit where it
+    lies within `inlier_deg` of what its shapes imply and synchronise the kept fits. A rigid fit through
+    a descriptor map is off by some degrees on each pair, in no common direction, so the shapes' rotations
+    average those errors over all of their pairs; the collection's own choices (mostly the stored pose on
+    data stored upright) cannot. Shapes that no kept fit reaches get none."""
+    names = sorted(sync["rotations"])
+    idx = {n: i for i, n in enumerate(names)}
+    A = [np.asarray(sync["rotations"][n], float) for n in names]
+    fits = {p: (idx[r["source"]], idx[r["target"]], np.asarray(r["candidates"][SYNC_FIT_NAME], float))
+            for p, r in records.items() if r["source"] in idx and r["target"] in idx}
+    done: set = set()
+    for _ in range(rounds):
+        kept = [(s, t, R, 1.0) for s, t, R in fits.values() if angle_between(R, A[s] @ A[t].T) < inlier_deg]
+        reached = largest_component(len(names), kept)
+        if len(reached) < 2:
+            break
+        new = synchronise(len(names), [e for e in kept if e[0] in reached])
+        H = nearest_rotation(sum(A[i].T @ new[i] for i in reached))  # the new answer in the old one's frame
+        A = [new[i] @ H.T if i in reached else A[i] for i in range(len(names))]
+        done = reached
+    return {n: A[i] for n, i in idx.items() if i in done}
+
+
+def fitted_pose(source: str, target: str, sync: dict) -> np.ndarray | None:
+    """A_s A_t^T from the collection's fitted rotations (`fitted_rotations`, stored as such), or None
+    where either shape has none."""
+    fitted = sync.get("fitted_rotations") or {}
+    if source not in fitted or target not in fitted:
+        return None
+    return np.asarray(fitted[source], float) @ np.asarray(fitted[target], float).T
+
+
+def largest_component(n: int, edges: list) -> set:
+    """The shapes of the largest connected part of the edges' graph: one frame holds only within one."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if not edges:
+        return set()
+    s, t = np.array([e[0] for e in edges]), np.array([e[1] for e in edges])
+    _, label = connected_components(coo_matrix((np.ones(len(edges)), (s, t)), shape=(n, n)), directed=False)
+    touched = np.unique(np.r_[s, t])
+    best = np.bincount(label[touched]).argmax()
+    return {int(i) for i in touched if label[i] == best}
 
 
 def closest(candidates: dict, R: np.ndarray) -> str:

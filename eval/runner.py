@@ -66,10 +66,13 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
                 records[rec["pair"]] = rec
     t1 = time.perf_counter()
     sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}, "support": {}}
+    fitted = ({"fitted_rotations": {k: A.tolist() for k, A in pose_sync.fitted_rotations(records, sync).items()}}
+              if plan.cfg.get("pose_sync_pose") == "fitted" else {})
     out = {"rule": plan.spec["pose_sync_rule"], "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
            "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
-           "agreement": sync["agreement"], "support": sync["support"], "choices": {p: r["choice"] for p, r in sorted(records.items())}}
+           "agreement": sync["agreement"], "support": sync["support"], "choices": {p: r["choice"] for p, r in sorted(records.items())},
+           **fitted}
     path.write_text(json.dumps(out, indent=1))
     return out
 

@@ -113,3 +113,4 @@ def test_pose_sync_counts_the_poses_it_mends_and_breaks_against_the_oracle(bench
     assert int((out["off"]["rule"] > 90).sum()) == 4 and int((out["off"]["synchronised"] > 1).sum()) == 0
     assert out["applied"] == 4 and out["mended"] == 4 and out["broken"] == 0 and out["shapes"] == 8
     assert np.all(out["off"]["best candidate"] < 1e-3)
+    assert np.all(out["off"]["fitted"] < 1e-3) and np.all(out["off"]["oracle synchronised"] < 1e-3)

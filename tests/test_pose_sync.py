@@ -131,7 +131,7 @@ def test_a_run_synchronises_the_splits_pairs_once_and_records_the_verdict_in_eac
     from eval import store
     from eval.runner import execute, plan_run
 
-    plan = plan_run("synthetic", "nn-xyz", {"align": "auto"}, pairs=2, out=tmp_path)
+    plan = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_pose": "candidate"}, pairs=2, out=tmp_path)
     assert plan.cfg["pose_sync"] == "on" and "pose_sync_rule" in plan.spec
     execute(plan, progress=False)
     stored = json.loads((plan.rdir / "pose_sync.json").read_text())
@@ -142,6 +142,13 @@ def test_a_run_synchronises_the_splits_pairs_once_and_records_the_verdict_in_eac
         verdict = row["info"]["align_sync"]
         assert verdict["rule_choice"] in row["info"]["align_candidates"] and verdict["trust"] == "both"
         assert row["info"]["align_choice"] == (verdict["collection_choice"] if verdict["applied"] else verdict["rule_choice"])
+    assert "fitted_rotations" not in stored
+    fitted = plan_run("synthetic", "nn-xyz", {"align": "auto"}, pairs=2, out=tmp_path)  # the default there
+    assert fitted.cfg["pose_sync_pose"] == "fitted"
+    execute(fitted, progress=False)
+    assert len(json.loads((fitted.rdir / "pose_sync.json").read_text())["fitted_rotations"]) == 6
+    for row in store.load_rows(fitted.rdir):
+        assert row["info"]["align_choice"] == "collection" and row["info"]["align_sync"]["pose"] == "fitted"
     off = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync": "off"}, pairs=2, out=tmp_path)
     assert off.rdir != plan.rdir
     execute(off, progress=False)
@@ -160,7 +167,8 @@ def test_runs_from_before_the_option_are_labelled_as_run_without_it(tmp_path):
 
     spec = plan_run("synthetic", "snk", out=tmp_path).spec
     assert run_label(spec) == "snk"
-    before = {**spec, "config": {k: v for k, v in spec["config"].items() if k not in ("pose_sync", "pose_sync_contest")}}
+    before = {**spec, "config": {k: v for k, v in spec["config"].items()
+                                 if k not in ("pose_sync", "pose_sync_contest", "pose_sync_pose")}}
     assert run_label(before) == "snk[pose_sync=off]"
     support = plan_run("synthetic", "snk", {"pose_sync_trust": "support"}, out=tmp_path).spec
     assert run_label(support) == "snk[pose_sync_trust=support]" and support["pose_sync_rule"] != spec["pose_sync_rule"]
@@ -233,3 +241,97 @@ def test_without_a_prior_a_run_trusts_the_shapes_support_by_default(tmp_path):
     assert "pose_sync_trust" not in upright["config"] and upright["pose_sync_rule"] == sync_rule("both")
     off = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync": "off"}, out=tmp_path).spec
     assert "pose_sync_trust" not in off["config"] and "pose_sync_rule" not in off
+
+
+def _noisy_fits(n_shapes: int, noise_deg: float, seed: int = 0, tilt_deg: float = 40.0):
+    """Pairs of shapes with true rotations A_i stored facing one way (within `tilt_deg` of the identity):
+    every pair chose the stored pose, and its rigid fit is the true relative rotation with `noise_deg`
+    of error about a random axis, as a fit through a descriptor map is."""
+    rng = np.random.default_rng(seed)
+    A = [_about(rng.normal(size=3), rng.uniform(0.0, tilt_deg)) for _ in range(n_shapes)]
+    records = {}
+    for s in range(n_shapes):
+        for t in range(s + 1, n_shapes):
+            true = A[s] @ A[t].T
+            fit = true @ _about(rng.normal(size=3), noise_deg)
+            records[f"{s}__{t}"] = {"source": f"s{s}", "target": f"s{t}", "choice": "none", "true": true,
+                                    "candidates": {"none": np.eye(3).tolist(), "fit": fit.tolist()}}
+    return records
+
+
+def test_fitted_rotations_average_the_pairs_fits_closer_than_any_one_fit():
+    """Each pair's fit is 15 degrees off and every pair kept the stored pose: the collection's choices say
+    nothing, while one rotation a shape refitted to the fits is within a few degrees of every pair's
+    truth (the errors average over a shape's pairs)."""
+    from eval.pose_sync import fitted_pose, fitted_rotations
+
+    records = _noisy_fits(14, 15.0)
+    sync = synchronise_collection(records)
+    fitted = fitted_rotations(records, sync)
+    assert set(fitted) == {f"s{i}" for i in range(14)}
+    off_fit, off_fitted = [], []
+    for r in records.values():
+        off_fit.append(angle_between(np.asarray(r["candidates"]["fit"]), r["true"]))
+        off_fitted.append(angle_between(fitted_pose(r["source"], r["target"], {"fitted_rotations": fitted}), r["true"]))
+    assert np.mean(off_fit) > 14.0  # the draw holds the noise it is meant to
+    assert np.mean(off_fitted) < 6.0 and max(off_fitted) < 12.0
+    assert fitted_pose("s0", "elsewhere", {"fitted_rotations": fitted}) is None
+
+
+def test_fitted_rotations_leave_out_fits_far_from_what_the_shapes_imply():
+    """A third of the pairs have a fit turned by 180 degrees about the long axis (a turned map's, in one
+    direction): they are not kept, and the rest still give every pair its pose within a few degrees."""
+    from eval.pose_sync import fitted_pose, fitted_rotations
+
+    records = _noisy_fits(14, 8.0, seed=1, tilt_deg=30.0)
+    rng = np.random.default_rng(2)
+    for r in records.values():
+        if rng.random() < 0.33:
+            r["candidates"]["fit"] = (np.asarray(r["candidates"]["fit"]) @ _about([0.0, 0.0, 1.0], 180.0)).tolist()
+    sync = synchronise_collection(records)
+    fitted = {"fitted_rotations": fitted_rotations(records, sync)}
+    off = [angle_between(fitted_pose(r["source"], r["target"], fitted), r["true"]) for r in records.values()]
+    assert np.mean(off) < 5.0 and max(off) < 10.0
+
+
+def test_under_fitted_poses_the_collection_s_rotation_replaces_a_near_choice_and_contests_a_far_one(tmp_path):
+    """`pose_sync_pose=fitted`: the pair gets the candidate `collection` (scored and recorded beside the
+    others); within SYNC_FAR_DEG of the rule's choice it replaces it, farther it contests it where the
+    collection contests; a shape without a fitted rotation leaves the rule's choice. It is the default
+    on data stored upright, where runs from before it are labelled `pose_sync_pose=candidate`; without a
+    prior the default stays `candidate`, the run key as before, and a run that sets `fitted` is labelled.
+    An unknown value is an error."""
+    from eval.align import align_source, auto_hypotheses
+    from eval.runner import plan_run
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+    from reports.tables import run_label
+
+    verts, faces, _ = make_shape("blob_00")
+    s1, s2 = Shape("a", verts, faces), Shape("b", verts, faces)
+    rule = auto_hypotheses(s1, s2, "upright")["align_choice"]
+    near, far = _about([0.0, 0.0, 1.0], 20.0), _about([0.0, 0.0, 1.0], 120.0)
+    for R, contested in ((near, False), (far, True)):
+        sync = {"rotations": {}, "agreement": {}, "fitted_rotations": {"b": R, "a": np.eye(3)}}
+        _, posed, info = align_source("auto", s1, s2, {}, "upright", sync=sync, sync_contest=True, sync_pose="fitted")
+        assert info["align_choice"] == "collection" and np.allclose(info["align_rotation"], R)
+        assert set(info["align_candidates"]["collection"]) == {"score", "degrees_from_stored", "rotation"}
+        assert info["align_sync"]["rule_choice"] == rule and info["align_sync"]["contested"] == contested
+        assert (set(info["align_contest"]) >= {"collection", rule}) if contested else info["align_contest"] == []
+        assert np.allclose(posed.verts, s2.verts_unit @ R)
+    _, _, alone = align_source("auto", s1, s2, {}, "upright", sync={"fitted_rotations": {"a": np.eye(3)}},
+                               sync_pose="fitted")
+    assert alone["align_choice"] == rule and "align_sync" not in alone
+
+    free = plan_run("synthetic", "snk", {"align_prior": "none"}, out=tmp_path)
+    assert "pose_sync_pose" not in free.cfg
+    fitted = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync_pose": "fitted"}, out=tmp_path)
+    assert fitted.rdir != free.rdir and run_label(fitted.spec) == "snk[align_prior=none,pose_sync_pose=fitted]"
+    candidate = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync_pose": "candidate"}, out=tmp_path)
+    assert run_label(candidate.spec) == "snk[align_prior=none]"
+    facing = plan_run("synthetic", "snk", out=tmp_path)  # stored upright and facing one way, as FAUST_r
+    assert facing.cfg["pose_sync_pose"] == "fitted" and run_label(facing.spec) == "snk"
+    before = {**facing.spec, "config": {k: v for k, v in facing.cfg.items() if k != "pose_sync_pose"}}
+    assert run_label(before) == "snk[pose_sync_pose=candidate]"
+    with pytest.raises(ValueError, match="pose_sync_pose"):
+        plan_run("synthetic", "snk", {"pose_sync_pose": "maybe"}, out=tmp_path)
