@@ -143,12 +143,13 @@ def fit(args) -> None:
                 todo.append((r, "collection"))
         order = np.random.default_rng(0).permutation(len(todo))  # a seeded random sample, not the first shapes'
         todo = [todo[i] for i in order[:args.limit or len(todo)]]
-    for r in rows if not args.fitted else []:
-        verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust=args.trust)
-        beyond = args.only_beyond and sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync,
-                                                    trust=args.only_beyond)["applied"]
-        if verdict["applied"] and not beyond:
-            todo.append((r, verdict["collection_choice"]))
+    else:
+        for r in rows:
+            verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, trust=args.trust)
+            beyond = args.only_beyond and sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync,
+                                                        trust=args.only_beyond)["applied"]
+            if verdict["applied"] and not beyond:
+                todo.append((r, verdict["collection_choice"]))
     part, parts = (int(x) for x in args.part.split("/"))
     out = Path(args.out)
     done = {(f["pair"], f["which"]) for f in map(json.loads, out.read_text().splitlines())} if out.exists() else set()

@@ -19,8 +19,8 @@ from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
 from .matchers import MatchContext, load_plugins, run_matcher, warm_up
 from .metrics import pair_errors, pair_summary
-from .pose_sync import SYNC_POSE_BEFORE
 from .plan import RunOptions, RunPlan
+from .pose_sync import SYNC_POSE_BEFORE
 from .provenance import versions
 
 
