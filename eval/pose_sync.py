@@ -42,7 +42,7 @@ SYNC_TRUST_BEFORE = "both"  # what runs stored before the per-regime default ran
 # rotation of one rotation a shape refitted to the pairs' rigid fits themselves (`fitted`, fitted_rotations).
 SYNC_POSE_MODES = ("candidate", "fitted")
 DEFAULT_SYNC_POSE = "fitted"  # on data stored upright: measured on SCAPE_r and FAUST_r training pairs
-NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` unmeasured there
+NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` no better on SMAL_r training pairs
 SYNC_POSE_BEFORE = "candidate"
 SYNC_FIT_NAME = "fit"  # the hypothesis the fitted rotations follow: the plain rigid fit on the mirror-checked map
 SYNC_FIT_INLIER_DEG = 30.0  # a pair's fit counts where it lies this close to what the shapes imply
