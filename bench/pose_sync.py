@@ -5,7 +5,7 @@ oracle than each pair's own rule? Measured on the pairs of a split, against the 
         --edges 160 [--sample 60] [--rotate] --out FILE.jsonl
     python bench/pose_sync.py score FILE.jsonl [FILE.jsonl ...] [--min-agreement 0.5] [--far-deg 45] [--trust both]
     SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/pose_sync.py fit FILE.jsonl --out FITS.jsonl [--part 0/2] \
-        [--trust support] [--only-beyond both] [--fitted DEG --limit N]
+        [--trust support] [--only-beyond both] [--fitted DEG --limit N] [--band LO HI]
 
 `collect` stores, for every pair of the split (or `--edges` random ones, plus `--sample` pairs of its
 spread sample), `auto`'s hypotheses and choice (no ground truth) and the oracle rotation; it resumes
@@ -21,7 +21,16 @@ the rule's choice and from the collection's, as a run would pose them, and print
 pairs: the error needs the truth); one line of FITS a fit, resumed; `--part K/N` fits every N-th pair;
 `--only-beyond T` fits only the pairs that `--trust` overrides and trust T does not; `--fitted DEG`
 instead fits, from the rule's choice and from the fitted rotation, a seeded random sample (`--limit`)
-of the pairs where the two lie at least DEG degrees apart.
+of the pairs where the two lie at least DEG degrees apart; `--band LO HI` instead fits every contestant
+of the fitted pose's contest (the fitted rotation `collection`, the rule's choice, and the stored pose
+`none` where the rule's own contest would weigh it) on every pair whose fitted rotation lies more than LO
+and at most HI degrees from the rule's choice, one line a contestant.
+`contest` reads such fits (of any mode, by pair and hypothesis name) and prints, for each contest
+threshold (`SYNC_FAR_DEG`: the fitted rotation is contested beyond it), the mean error of the
+hypothesis the contest keeps (`--pick`, no ground truth) on the pairs whose contestants are all fitted,
+the contests held, and the pairs whose pick changes with the threshold.
+
+    python bench/pose_sync.py contest FILE.jsonl FITS.jsonl [FITS.jsonl ...] [--thresholds 15,20,25,30,35,40,45]
 """
 
 from __future__ import annotations
@@ -122,6 +131,30 @@ def score(args) -> None:
         print(f"  overridden {s['applied']}: mended {s['mended']}, broken {s['broken']}")
 
 
+def rule_contest(r: dict) -> list[str]:
+    """The rule's own contest of a collected pair under the default `pose_contest=far` (eval.align.choose_pose):
+    an upright choice turned more than UPRIGHT_ANGLE from the stored pose against the stored pose."""
+    from eval.align import UPRIGHT_ANGLE, rotation_angle
+
+    turned = r["prior"] != "none" and rotation_angle(np.asarray(r["candidates"][r["choice"]])) > UPRIGHT_ANGLE
+    return ["none", r["choice"]] if turned else []
+
+
+def band_contestants(rows: list[dict], sync: dict, lo: float, hi: float) -> list[tuple[dict, list[str]]]:
+    """[(row, contestants)] of the pairs whose fitted rotation lies in (lo, hi] degrees of the rule's choice:
+    every hypothesis the fitted pose's contest can weigh there (eval.align.fitted_alignment); each row
+    gains its fitted rotation as the candidate `collection`."""
+    from eval.pose_sync import angle_between
+
+    smooth, todo = fitted_relative(rows, sync), []
+    for r in rows:
+        R = smooth[r["pair"]]
+        if R is not None and lo < angle_between(R, np.asarray(r["candidates"][r["choice"]])) <= hi:
+            r["candidates"]["collection"] = R.tolist()
+            todo.append((r, list(dict.fromkeys(["collection", r["choice"], *rule_contest(r)]))))
+    return todo
+
+
 def fit(args) -> None:
     from eval import datasets as ds
     from eval.align import canonical_frame, pose_shapes, rotated
@@ -133,14 +166,17 @@ def fit(args) -> None:
 
     rows = [json.loads(line) for line in Path(args.file).read_text().splitlines()]
     sync = synchronise_collection({r["pair"]: r for r in rows})
-    todo = []
-    if args.fitted:  # the pairs whose fitted rotation lies at least that far from the rule's choice
+    todo = []  # [(row, [(which, hypothesis name)])]
+    if args.band:
+        lo, hi = args.band
+        todo = [(r, [("band", name) for name in names]) for r, names in band_contestants(rows, sync, lo, hi)]
+    elif args.fitted:  # the pairs whose fitted rotation lies at least that far from the rule's choice
         smooth = fitted_relative(rows, sync)
         for r in rows:
             R = smooth[r["pair"]]
             if R is not None and angle_between(R, np.asarray(r["candidates"][r["choice"]])) >= args.fitted:
                 r["candidates"]["collection"] = R.tolist()
-                todo.append((r, "collection"))
+                todo.append((r, [("rule", r["choice"]), ("sync", "collection")]))
         order = np.random.default_rng(0).permutation(len(todo))  # a seeded random sample, not the first shapes'
         todo = [todo[i] for i in order[:args.limit or len(todo)]]
     else:
@@ -149,17 +185,24 @@ def fit(args) -> None:
             beyond = args.only_beyond and sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync,
                                                         trust=args.only_beyond)["applied"]
             if verdict["applied"] and not beyond:
-                todo.append((r, verdict["collection_choice"]))
+                todo.append((r, [("rule", r["choice"]), ("sync", verdict["collection_choice"])]))
     part, parts = (int(x) for x in args.part.split("/"))
     out = Path(args.out)
-    done = {(f["pair"], f["which"]) for f in map(json.loads, out.read_text().splitlines())} if out.exists() else set()
+    done = set()  # (pair, which) fitted; in band mode (pair, hypothesis name), whichever mode fitted it
+    for f in map(json.loads, out.read_text().splitlines()) if out.exists() else []:
+        done.add((f["pair"], f["name"] if args.band else f["which"]))
     entry, root = get_protocol(rows[0]["dataset"]), ds.data_root()
     split = "train" if "train" in entry["split"] else "test"
     pairs = {p.id: p for p in ds.all_pairs(entry, root, split)[0]}
     cfg = resolve_config("snk", {"align": "none"})
-    print(f"{entry['name']}: {len(todo)} pairs overridden; error x100 from the rule's choice and the collection's")
-    for i, (r, pick) in enumerate(todo):
+    what = "pairs in the band; error x100 from each contestant" if args.band else \
+        "pairs overridden; error x100 from the rule's choice and the collection's"
+    print(f"{entry['name']}: {len(todo)} {what}")
+    for i, (r, fits_wanted) in enumerate(todo):
         if i % parts != part:
+            continue
+        fits_wanted = [(which, name) for which, name in fits_wanted if (r["pair"], name if args.band else which) not in done]
+        if not fits_wanted:
             continue
         p = pairs[r["pair"]]
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
@@ -169,21 +212,24 @@ def fit(args) -> None:
         posed = {"align_candidates": {k: {"rotation": R} for k, R in r["candidates"].items()}}
         if r["prior"] == "none":  # the record `auto` keeps: the pair is posed in the target's canonical frame
             posed["align_target_rotation"] = canonical_frame(s1.verts_unit).tolist()
-        for which, name in (("rule", r["choice"]), ("sync", pick)):
+        for which, name in fits_wanted:
             R = np.asarray(r["candidates"][name])
-            if (r["pair"], which) not in done:
-                a, b = pose_shapes(s1, s2, posed, name)
-                p2p_21 = np.asarray(run_matcher("snk", a, b, cfg)["p2p_21"])
-                err = errors(p2p_21).mean() * 100
-                rec = {"pair": r["pair"], "which": which, "name": name, "off": angle_between(R, np.asarray(r["oracle"])),
-                       "error_x100": float(err), **map_diagnostics(p2p_21, s1, s2)}
-                with out.open("a") as fh:
-                    fh.write(json.dumps(rec) + "\n")
+            a, b = pose_shapes(s1, s2, posed, name)
+            out_m = run_matcher("snk", a, b, cfg)
+            p2p_21 = np.asarray(out_m["p2p_21"])
+            rec = {"pair": r["pair"], "which": which, "name": name, "off": angle_between(R, np.asarray(r["oracle"])),
+                   "error_x100": float(errors(p2p_21).mean() * 100), "objective": out_m.get("info", {}).get("objective"),
+                   **map_diagnostics(p2p_21, s1, s2)}
+            with out.open("a") as fh:
+                fh.write(json.dumps(rec) + "\n")
         print(f"  fitted {r['pair']}", flush=True)
+    if args.band:
+        print(f"  read each contest threshold's pick with: python bench/pose_sync.py contest {args.file} {args.out}")
+        return
     fits: dict = {}
     for f in map(json.loads, out.read_text().splitlines()):
         fits.setdefault(f["pair"], {})[f["which"]] = f
-    both = [v for v in fits.values() if len(v) == 2]
+    both = [v for v in fits.values() if "rule" in v and "sync" in v]
     for v in both:
         print(f"  {v['rule']['pair']:<48} rule {v['rule']['name']:<12} {v['rule']['off']:5.0f} deg {v['rule']['error_x100']:6.2f}"
               f" | collection {v['sync']['name']:<12} {v['sync']['off']:5.0f} deg {v['sync']['error_x100']:6.2f}")
@@ -192,7 +238,46 @@ def fit(args) -> None:
         print(f"  mean over {len(both)} pairs: rule {a.mean():.2f}, collection {b.mean():.2f}; lower on {(b < a).sum()}")
 
 
+def contest(args) -> None:
+    """Each contest threshold's pick, read off the fits of every contestant (no further fitting)."""
+    from eval.align import contest_winner
+    from eval.pose_sync import angle_between, synchronise_collection
+
+    rows = [json.loads(line) for line in Path(args.file).read_text().splitlines()]
+    sync = synchronise_collection({r["pair"]: r for r in rows})
+    fits: dict = {}
+    for f in (json.loads(line) for name in args.fits for line in Path(name).read_text().splitlines()):
+        fits.setdefault(f["pair"], {})[f["name"]] = f
+    thresholds = [float(t) for t in args.thresholds.split(",")]
+    picked: dict = {t: [] for t in thresholds}
+    held = dict.fromkeys(thresholds, 0)
+    used = []
+    for r, names in band_contestants(rows, sync, -1.0, 180.0):
+        have = fits.get(r["pair"], {})
+        between = angle_between(np.asarray(r["candidates"]["collection"]), np.asarray(r["candidates"][r["choice"]]))
+        rivals = {t: names if between > t else ["collection"] for t in thresholds}
+        needed = {name for v in rivals.values() for name in v}
+        if any(name not in have or (args.pick == "objective" and have[name].get("objective") is None) for name in needed):
+            continue  # a contestant not fitted (or, for `objective`, fitted before fits recorded it)
+        errs = {}
+        for t, v in rivals.items():
+            win = v[0] if len(v) == 1 else contest_winner(args.pick, {k: have[k].get("objective") for k in v},
+                                                         {k: have[k] for k in v})
+            errs[t] = have[win]["error_x100"]
+            picked[t].append(errs[t])
+            held[t] += len(v) > 1
+        used.append(r["pair"])
+        if max(errs.values()) - min(errs.values()) > 1:
+            print(f"  {r['pair']:<28} {between:5.1f} deg  " + " ".join(f"{errs[t]:6.2f}" for t in thresholds) + "   "
+                  + " ".join(f"{k}:{have[k]['error_x100']:.2f}/{have[k]['orientation']:.3f}" for k in names))
+    print(f"{rows[0]['dataset']}: {len(used)} pairs with every contestant fitted; pick: {args.pick}")
+    print("  threshold (degrees) " + " ".join(f"{t:6g}" for t in thresholds))
+    print("  mean error x100     " + " ".join(f"{np.mean(picked[t]):6.2f}" if used else "     -" for t in thresholds))
+    print("  contests held       " + " ".join(f"{held[t]:6d}" for t in thresholds))
+
+
 def main() -> None:
+    from eval.align import CONTEST_PICKS, DEFAULT_CONTEST_PICK
     from eval.pose_sync import DEFAULT_SYNC_TRUST, SYNC_FAR_DEG, SYNC_MIN_AGREEMENT, SYNC_TRUST_MODES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -221,8 +306,16 @@ def main() -> None:
                    help="instead: fit a seeded random sample of the pairs whose fitted rotation (pose_sync_pose=fitted) "
                         "lies at least DEG degrees from the rule's choice, from both")
     f.add_argument("--limit", type=int, default=0, help="with --fitted: at most this many pairs (0: all)")
+    f.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="instead: fit every contestant of the pairs whose fitted rotation lies in (LO, HI] degrees "
+                        "of the rule's choice")
+    k = sub.add_parser("contest")
+    k.add_argument("file")
+    k.add_argument("fits", nargs="+")
+    k.add_argument("--thresholds", default="15,20,25,30,35,40,45", help="contest thresholds in degrees, comma-separated")
+    k.add_argument("--pick", choices=CONTEST_PICKS, default=DEFAULT_CONTEST_PICK)
     args = ap.parse_args()
-    {"collect": collect, "score": score, "fit": fit}[args.cmd](args)
+    {"collect": collect, "score": score, "fit": fit, "contest": contest}[args.cmd](args)
 
 
 if __name__ == "__main__":

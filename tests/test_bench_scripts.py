@@ -114,3 +114,51 @@ def test_pose_sync_counts_the_poses_it_mends_and_breaks_against_the_oracle(bench
     assert out["applied"] == 4 and out["mended"] == 4 and out["broken"] == 0 and out["shapes"] == 8
     assert np.all(out["off"]["best candidate"] < 1e-3)
     assert np.all(out["off"]["fitted"] < 1e-3) and np.all(out["off"]["oracle synchronised"] < 1e-3)
+
+
+def test_pose_sync_contest_reads_each_thresholds_pick_off_the_contestants_fits(bench_script, tmp_path, capsys):
+    """Eight upright shapes; four pairs chose the true rotation turned by 120 degrees, so the fitted pose
+    lies 120 degrees from their choice and only they are in the band (100, 180]. Their contestants are the
+    fitted pose, the rule's choice and the stored pose (the choice is turned past 45 degrees). Fits where
+    the fitted pose gives 2 and the others 30, and the orientation favours the turned fit on one pair:
+    contested (45 degrees) the orientation keeps 30 there, uncontested (150) the fitted pose stands."""
+    import json
+
+    from scipy.spatial.transform import Rotation
+
+    mod = bench_script("pose_sync")
+    A = Rotation.random(8, random_state=3).as_matrix()
+    wrong = {(0, 1), (2, 3), (4, 5), (6, 7)}
+    rows = []
+    for s in range(8):
+        for t in range(s + 1, 8):
+            true = A[s] @ A[t].T
+            turned = true @ Rotation.from_rotvec(np.radians(120) * np.array([0.0, 1.0, 0.0])).as_matrix()
+            rows.append({"dataset": "toy", "rotate": False, "prior": "upright", "pair": f"{s}__{t}",
+                         "source": f"s{s}", "target": f"s{t}", "choice": "turned" if (s, t) in wrong else "fit",
+                         "oracle": true.tolist(), "candidates": {"fit": true.tolist(), "turned": turned.tolist(),
+                                                                 "none": np.eye(3).tolist()}})
+    from eval.pose_sync import angle_between, synchronise_collection
+
+    sync = synchronise_collection({r["pair"]: r for r in rows})
+    band = mod.band_contestants([dict(r, candidates=dict(r["candidates"])) for r in rows], sync, 100.0, 180.0)
+    assert sorted(r["pair"] for r, _ in band) == ["0__1", "2__3", "4__5", "6__7"]
+    for r, names in band:
+        assert names == ["collection", "turned"] + (["none"] if mod.rule_contest(r) else [])
+        assert angle_between(np.asarray(r["candidates"]["collection"]), np.asarray(r["oracle"])) < 1e-3
+    fits = []
+    for r, names in band:
+        for name in names:
+            bad = name != "collection"
+            fits.append({"pair": r["pair"], "which": "band", "name": name, "error_x100": 30.0 if bad else 2.0,
+                         "orientation": (0.95 if r["pair"] == "0__1" and name == "turned" else 0.5) if bad else 0.9,
+                         "distortion": 0.05})
+    (tmp_path / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (tmp_path / "fits.jsonl").write_text("".join(json.dumps(f) + "\n" for f in fits))
+    capsys.readouterr()
+    mod.contest(type("Args", (), {"file": str(tmp_path / "rows.jsonl"), "fits": [str(tmp_path / "fits.jsonl")],
+                                  "thresholds": "45,150", "pick": "orientation"})())
+    out = capsys.readouterr().out
+    assert "4 pairs with every contestant fitted" in out
+    assert [line.split()[-2:] for line in out.splitlines() if "mean error" in line or "contests held" in line] == \
+        [["9.00", "2.00"], ["4", "0"]]
