@@ -62,11 +62,13 @@ def test_lift_is_exact_for_translations_and_close_for_smooth_deformations():
 
 @pytest.mark.usefixtures("data_root")
 def test_fast_snk_on_a_faust_pair(tmp_path):
-    """The default fast mode on FAUST_r tr_reg_012 / tr_reg_034 (a training pair, two subjects)."""
+    """The default fast mode on FAUST_r tr_reg_012 / tr_reg_034 (a training pair, two subjects), posed by
+    the pair's own hypotheses: the split's pose synchronisation would first align 400 training pairs (17
+    minutes on one core), and tests/test_pose_sync.py covers it."""
     from eval import store
     from eval.runner import execute, plan_run
 
-    plan = plan_run("faust", "snk", pair="tr_reg_012,tr_reg_034", split="train", out=tmp_path)
+    plan = plan_run("faust", "snk", {"pose_sync": "off"}, pair="tr_reg_012,tr_reg_034", split="train", out=tmp_path)
     summary = execute(plan, progress=False)
     row = store.load_rows(plan.rdir)[0]
     assert summary["pairs_ok"] == 1, row.get("error")
