@@ -90,6 +90,24 @@ def test_turned_start_is_the_oracle_pose_turned_about_the_targets_long_axis(benc
     assert np.allclose(x2 @ mod.turned_start(x1, x2, truth, 0.0), x1, atol=1e-9)  # no turn: the oracle pose
 
 
+def toy_collection(turn, **extra) -> list[dict]:
+    """bench/pose_sync.py's collected rows of eight shapes under random rotations: every pair has the true
+    relative rotation (`fit`), it turned by `turn()` (`turned`) and the stored pose (`none`) as candidates,
+    and four pairs, no shape twice, chose the turned one."""
+    from scipy.spatial.transform import Rotation
+
+    A = Rotation.random(8, random_state=3).as_matrix()
+    wrong = {(0, 1), (2, 3), (4, 5), (6, 7)}
+    rows = []
+    for s in range(8):
+        for t in range(s + 1, 8):
+            true = A[s] @ A[t].T
+            rows.append({"dataset": "toy", "rotate": False, "pair": f"{s}__{t}", "source": f"s{s}", "target": f"s{t}",
+                         "choice": "turned" if (s, t) in wrong else "fit", "oracle": true.tolist(), **extra,
+                         "candidates": {"fit": true.tolist(), "turned": (true @ turn()).tolist(), "none": np.eye(3).tolist()}})
+    return rows
+
+
 def test_pose_sync_counts_the_poses_it_mends_and_breaks_against_the_oracle(bench_script):
     """Eight shapes, every pair with the true relative rotation and a half-turn of it among its
     candidates; four pairs chose the half-turn (no shape more than once). Against the oracle (the true
@@ -98,18 +116,12 @@ def test_pose_sync_counts_the_poses_it_mends_and_breaks_against_the_oracle(bench
 
     mod = bench_script("pose_sync")
     rng = np.random.default_rng(2)
-    A = Rotation.random(8, random_state=3).as_matrix()
-    wrong = {(0, 1), (2, 3), (4, 5), (6, 7)}
-    rows = []
-    for s in range(8):
-        for t in range(s + 1, 8):
-            true = A[s] @ A[t].T
-            axis = rng.normal(size=3)
-            turned = true @ Rotation.from_rotvec(np.pi * axis / np.linalg.norm(axis)).as_matrix()
-            rows.append({"dataset": "toy", "rotate": False, "pair": f"{s}__{t}", "source": f"s{s}", "target": f"s{t}",
-                         "choice": "turned" if (s, t) in wrong else "fit", "oracle": true.tolist(),
-                         "candidates": {"fit": true.tolist(), "turned": turned.tolist()}})
-    out = mod.summary(rows)
+
+    def half_turn():
+        axis = rng.normal(size=3)
+        return Rotation.from_rotvec(np.pi * axis / np.linalg.norm(axis)).as_matrix()
+
+    out = mod.summary(toy_collection(half_turn))
     assert int((out["off"]["rule"] > 90).sum()) == 4 and int((out["off"]["synchronised"] > 1).sum()) == 0
     assert out["applied"] == 4 and out["mended"] == 4 and out["broken"] == 0 and out["shapes"] == 8
     assert np.all(out["off"]["best candidate"] < 1e-3)
@@ -127,17 +139,8 @@ def test_pose_sync_contest_reads_each_thresholds_pick_off_the_contestants_fits(b
     from scipy.spatial.transform import Rotation
 
     mod = bench_script("pose_sync")
-    A = Rotation.random(8, random_state=3).as_matrix()
-    wrong = {(0, 1), (2, 3), (4, 5), (6, 7)}
-    rows = []
-    for s in range(8):
-        for t in range(s + 1, 8):
-            true = A[s] @ A[t].T
-            turned = true @ Rotation.from_rotvec(np.radians(120) * np.array([0.0, 1.0, 0.0])).as_matrix()
-            rows.append({"dataset": "toy", "rotate": False, "prior": "upright", "pair": f"{s}__{t}",
-                         "source": f"s{s}", "target": f"s{t}", "choice": "turned" if (s, t) in wrong else "fit",
-                         "oracle": true.tolist(), "candidates": {"fit": true.tolist(), "turned": turned.tolist(),
-                                                                 "none": np.eye(3).tolist()}})
+    turn = Rotation.from_rotvec(np.radians(120) * np.array([0.0, 1.0, 0.0])).as_matrix()
+    rows = toy_collection(lambda: turn, prior="upright")
     from eval.pose_sync import angle_between, synchronise_collection
 
     sync = synchronise_collection({r["pair"]: r for r in rows})
