@@ -140,19 +140,23 @@ def rule_contest(r: dict) -> list[str]:
     return ["none", r["choice"]] if turned else []
 
 
-def band_contestants(rows: list[dict], sync: dict, lo: float, hi: float) -> list[tuple[dict, list[str]]]:
-    """[(row, contestants)] of the pairs whose fitted rotation lies in (lo, hi] degrees of the rule's choice:
-    every hypothesis the fitted pose's contest can weigh there (eval.align.fitted_alignment); each row
-    gains its fitted rotation as the candidate `collection`."""
+def fitted_apart(rows: list[dict], sync: dict) -> list[tuple[dict, float]]:
+    """[(row, degrees)] for the pairs whose shapes both have a fitted rotation: the angle between it and the
+    rule's choice; each such row gains its fitted rotation as the candidate `collection`."""
     from eval.pose_sync import angle_between
 
-    smooth, todo = fitted_relative(rows, sync), []
+    smooth, out = fitted_relative(rows, sync), []
     for r in rows:
         R = smooth[r["pair"]]
-        if R is not None and lo < angle_between(R, np.asarray(r["candidates"][r["choice"]])) <= hi:
+        if R is not None:
             r["candidates"]["collection"] = R.tolist()
-            todo.append((r, list(dict.fromkeys(["collection", r["choice"], *rule_contest(r)]))))
-    return todo
+            out.append((r, angle_between(R, np.asarray(r["candidates"][r["choice"]]))))
+    return out
+
+
+def contestants(r: dict) -> list[str]:
+    """Every hypothesis the fitted pose's contest can weigh on a pair (eval.align.fitted_alignment)."""
+    return list(dict.fromkeys(["collection", r["choice"], *rule_contest(r)]))
 
 
 def fit(args) -> None:
@@ -169,14 +173,10 @@ def fit(args) -> None:
     todo = []  # [(row, [(which, hypothesis name)])]
     if args.band:
         lo, hi = args.band
-        todo = [(r, [("band", name) for name in names]) for r, names in band_contestants(rows, sync, lo, hi)]
+        todo = [(r, [("band", name) for name in contestants(r)]) for r, deg in fitted_apart(rows, sync) if lo < deg <= hi]
     elif args.fitted:  # the pairs whose fitted rotation lies at least that far from the rule's choice
-        smooth = fitted_relative(rows, sync)
-        for r in rows:
-            R = smooth[r["pair"]]
-            if R is not None and angle_between(R, np.asarray(r["candidates"][r["choice"]])) >= args.fitted:
-                r["candidates"]["collection"] = R.tolist()
-                todo.append((r, [("rule", r["choice"]), ("sync", "collection")]))
+        todo = [(r, [("rule", r["choice"]), ("sync", "collection")]) for r, deg in fitted_apart(rows, sync)
+                if deg >= args.fitted]
         order = np.random.default_rng(0).permutation(len(todo))  # a seeded random sample, not the first shapes'
         todo = [todo[i] for i in order[:args.limit or len(todo)]]
     else:
@@ -241,7 +241,7 @@ def fit(args) -> None:
 def contest(args) -> None:
     """Each contest threshold's pick, read off the fits of every contestant (no further fitting)."""
     from eval.align import contest_winner
-    from eval.pose_sync import angle_between, synchronise_collection
+    from eval.pose_sync import synchronise_collection
 
     rows = [json.loads(line) for line in Path(args.file).read_text().splitlines()]
     sync = synchronise_collection({r["pair"]: r for r in rows})
@@ -252,9 +252,8 @@ def contest(args) -> None:
     picked: dict = {t: [] for t in thresholds}
     held = dict.fromkeys(thresholds, 0)
     used = []
-    for r, names in band_contestants(rows, sync, -1.0, 180.0):
-        have = fits.get(r["pair"], {})
-        between = angle_between(np.asarray(r["candidates"]["collection"]), np.asarray(r["candidates"][r["choice"]]))
+    for r, between in fitted_apart(rows, sync):
+        names, have = contestants(r), fits.get(r["pair"], {})
         rivals = {t: names if between > t else ["collection"] for t in thresholds}
         needed = {name for v in rivals.values() for name in v}
         if any(name not in have or (args.pick == "objective" and have[name].get("objective") is None) for name in needed):

@@ -138,13 +138,14 @@ def test_pose_sync_contest_reads_each_thresholds_pick_off_the_contestants_fits(b
 
     from scipy.spatial.transform import Rotation
 
+    from eval.pose_sync import angle_between, synchronise_collection
+
     mod = bench_script("pose_sync")
     turn = Rotation.from_rotvec(np.radians(120) * np.array([0.0, 1.0, 0.0])).as_matrix()
     rows = toy_collection(lambda: turn, prior="upright")
-    from eval.pose_sync import angle_between, synchronise_collection
-
     sync = synchronise_collection({r["pair"]: r for r in rows})
-    band = mod.band_contestants([dict(r, candidates=dict(r["candidates"])) for r in rows], sync, 100.0, 180.0)
+    apart = mod.fitted_apart([dict(r, candidates=dict(r["candidates"])) for r in rows], sync)
+    band = [(r, mod.contestants(r)) for r, deg in apart if 100.0 < deg <= 180.0]
     assert sorted(r["pair"] for r, _ in band) == ["0__1", "2__3", "4__5", "6__7"]
     for r, names in band:
         assert names == ["collection", "turned"] + (["none"] if mod.rule_contest(r) else [])
