@@ -95,21 +95,27 @@ def main():
 @click.option("--skip-shipped", type=click.Path(file_okay=False, exists=True), default=None, metavar="FOLDER",
               help="Also skip the pairs a shipped folder (e.g. results/) holds for this configuration: a run "
                    "continued where its earlier results folder is gone (then `export --add --merge`).")
+@click.option("--reuse", type=click.Path(file_okay=False, exists=True), default=None, metavar="RUN",
+              help="A run folder (RESULTS/DATASET/METHOD/KEY) of the same method and pairs whose work this "
+                   "configuration would redo exactly, e.g. SNK's first restart: read from its rows, not redone.")
 @DATA_ROOT
 @RESULTS
 @renamed("--out", "--results", type=click.Path(file_okay=False))
 def run(dataset, method, n_pairs, sample, pair, jobs, sets, geodesic, split, retry_failed, as_json, no_plot,
-        timeout_per_pair, max_memory, backend, scheduler, workers, skip_shipped, data_root, results):
+        timeout_per_pair, max_memory, backend, scheduler, workers, skip_shipped, reuse, data_root, results):
     """Run METHOD on the pairs of DATASET; finished pairs of the same configuration are skipped."""
     from .runner import RunOptions, execute, plan_run
 
     options = RunOptions(jobs=jobs, retry_failed=retry_failed, timeout_s=timeout_per_pair, max_mem_mb=max_memory,
-                         backend=backend, scheduler=scheduler, workers=workers)
+                         backend=backend, scheduler=scheduler, workers=workers,
+                         reuse=None if reuse is None else Path(reuse).resolve())
     try:
         plan = plan_run(dataset, method, parse_sets(sets), n_pairs, pair, results, data_root, geodesic, split, sample,
                         options)
     except (DataError, KeyError) as exc:
         raise click.ClickException(str(exc).strip('"'))
+    if reuse:
+        check_reuse(Path(reuse), plan)
     if skip_shipped:
         from .export import is_shipped, run_path, shipped_pair_ids
 
@@ -162,6 +168,19 @@ def score(dataset, maps_dir, label, one_based, skip_missing, split, jobs, as_jso
         raise click.ClickException(f"{maps}: no map for any {split} pair of {plan.entry['name']}")
     plan.pairs = keep
     _finish(plan, execute(plan), results, no_plot, as_json)
+
+
+def check_reuse(folder: Path, plan) -> None:
+    """`run --reuse`: the folder must be a run of the same dataset, split and method."""
+    spec_file = folder / "run.json"
+    if not spec_file.is_file():
+        raise click.ClickException(f"{folder}: not a run folder (no run.json); name RESULTS/DATASET/METHOD/KEY")
+    spec = json.loads(spec_file.read_text())
+    mine = {k: plan.spec[k] for k in ("dataset", "split", "method")}
+    theirs = {k: spec.get(k) for k in mine}
+    if theirs != mine:
+        raise click.ClickException(f"{folder}: a run of {theirs}, not of {mine}: nothing to reuse")
+    plan.notes.append(f"reusing the rows of {folder.name} where this configuration would redo their work exactly")
 
 
 def _finish(plan, summary: dict, results, no_plot: bool, as_json: bool) -> None:

@@ -101,6 +101,38 @@ def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict,
     return outs[win], record, {name: np.asarray(o["p2p_21"], dtype=np.int64) for name, o in outs.items() if name != win}
 
 
+# What tells two rows' poses apart: the alignment's choice and rotations (with a contest, no reuse).
+POSE_KEYS = ("align_choice", "align_rotation", "align_target_rotation")
+
+
+def same_machine(a: dict | None, b: dict | None) -> bool:
+    """Whether two rows' `versions` name the same processor and libraries (the project's commit aside)."""
+    drop = ("snk-bench", "snk-bench-commit")
+    return bool(a and b) and {k: v for k, v in a.items() if k not in drop} == {k: v for k, v in b.items() if k not in drop}
+
+
+def earlier_output(rdir, pair_id: str, method: str, align_info: dict) -> dict | None:
+    """This pair's output stored in the run folder `rdir` (`run --reuse`), in the frame the matcher
+    returns it in; None unless that row is finished, by the same method, from the same pose with no
+    contest on either side, on the same processor and libraries. Those are the conditions under which
+    one configuration gives the same map twice (one BLAS thread a pair, docs/experiments.md s51)."""
+    row = store.read_row(store.row_path(rdir, pair_id))
+    if not row or row.get("status") != "ok" or row.get("method") != method:
+        return None
+    info = row.get("info", {})
+    if info.get("align_contest") or align_info.get("align_contest"):
+        return None
+    if any(info.get(k) != align_info.get(k) for k in POSE_KEYS) or not same_machine(row.get("versions"), versions()):
+        return None
+    arrays = store.load_arrays(rdir, pair_id)
+    X3 = arrays.get("X3")
+    if X3 is not None and "align_target_rotation" in align_info:  # undo the row's turn to the target's frame
+        X3 = X3 @ np.asarray(align_info["align_target_rotation"])
+    return {"run": row.get("config_hash"), "commit": row["versions"].get("snk-bench-commit"), "config": row["config"],
+            "info": {k: v for k, v in info.items() if not k.startswith("align")}, "p2p_21": arrays["p2p_21"],
+            "C12": arrays.get("C12"), "X3": X3}
+
+
 def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
     """Run the matcher on one pair, score it, store the row; a failure is stored as a failed row."""
     ctx = MatchContext(plan.rdir / "pairs" / f"{pair.id}.work", options.quiet, pair.id)  # kept until stored
@@ -134,6 +166,8 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
                                                         plan.cfg.get("pose_sync_pose", SYNC_POSE_BEFORE))
                 # eigenpairs the alignment computed count as preprocessing (below), not twice
                 align_info["align_s"] = time.perf_counter() - t1 - spectral_now()
+            if options.reuse is not None:
+                ctx = dataclasses.replace(ctx, earlier=earlier_output(options.reuse, pair.id, plan.method, align_info))
             out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}

@@ -36,11 +36,16 @@ class MatchContext:
     `scratch`: a per-pair folder for resumable state (SNK's checkpoints), removed once the pair's row is
     stored; None outside a run. `quiet`: no per-iteration progress output (Dask workers, SNK_BENCH_QUIET).
     `pair_id`: the pair's id as rows name it (the `imported` matcher reads its map file by it).
+    `earlier`: this pair's output stored by an earlier run the user named (`run --reuse`), offered only
+    where it came from the same pose, processor and libraries (eval.evaluate.earlier_output): keys
+    "run", "commit", "config", "info" (the matcher's own), "p2p_21", "C12", "X3". A matcher may take
+    it in place of work its own configuration would repeat exactly (SNK's first restart); None otherwise.
     """
 
     scratch: Path | None = None
     quiet: bool = False
     pair_id: str | None = None
+    earlier: dict | None = None
 
     def scratch_file(self, name: str) -> Path | None:
         """A path for `name` in the scratch folder (created), or None when there is none."""

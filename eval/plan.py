@@ -34,7 +34,9 @@ class RunOptions:
 
     `progress`: the runner's progress bars. `quiet`: no per-iteration output from the matchers (SNK's
     bar); default from SNK_BENCH_QUIET=1, and always on with a Dask backend. `timeout_s`, `max_mem_mb`:
-    a pair past them is stored as failed (--timeout-per-pair, --max-memory).
+    a pair past them is stored as failed (--timeout-per-pair, --max-memory). `reuse`: a run folder
+    whose rows the matcher may start from where its configuration would redo their work exactly
+    (`run --reuse`, eval.evaluate.earlier_output); the rows it gives are the ones a run without it gives.
     """
 
     jobs: int = 1
@@ -46,6 +48,7 @@ class RunOptions:
     backend: str = "local"
     scheduler: str | None = None
     workers: int = 2
+    reuse: Path | None = None
 
 
 @dataclass

@@ -177,18 +177,44 @@ def map_distortion(p2p_21: np.ndarray, shape1, shape2) -> float:
     return geodesic_distortion(p2p_21, shape1.verts, shape1.faces, shape1.area, shape2.verts, shape2.faces, shape2.area)
 
 
+RESTART_OPTIONS = ("restarts", "restart_pick", "restart_above")
+
+
+def earlier_first_try(earlier: dict | None, cfg: dict, c1, shape1) -> dict | None:
+    """The first restart (seed `seed`) read from an earlier run's row of this pair (`run --reuse`)
+    where that run fitted once under every other option the same: the fit this one would redo. Its
+    seconds count at their recorded cost (`reused_s`); its X3 goes back to the copies' frame."""
+    if not earlier or int(earlier["config"].get("restarts", 1)) != 1:
+        return None
+    others = lambda c: {k: v for k, v in c.items() if k not in RESTART_OPTIONS}  # noqa: E731
+    if others(earlier["config"]) != others(cfg) or earlier.get("X3") is None or earlier.get("C12") is None:
+        return None
+    X3 = np.asarray(earlier["X3"], dtype=np.float64)
+    if c1 is not shape1:
+        X3 = (X3 - c1.verts.mean(axis=0)) / np.sqrt(c1.area)
+    info = dict(earlier["info"])
+    cost = sum(float(info.get(k, 0.0)) for k in ("setup_s", "loop_s", "output_s"))
+    fit = {"C12": np.asarray(earlier["C12"]), "info": {**info, "restart_reused": {"run": earlier["run"],
+                                                                                 "commit": earlier["commit"]}}}
+    return {"fit": fit, "p2p_21": np.asarray(earlier["p2p_21"], dtype=np.int64), "X3": X3, "output_s": 0.0,
+            "reused_s": cost}
+
+
 def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict, np.ndarray, np.ndarray]:
     """`restart_pick=distortion`: seeds seed, seed + 1, ... (at most `restarts`), a further one only
     while every map so far has a geodesic distortion above `restart_above`; the map of lowest
-    distortion is kept. Returns (copies, the kept fit with every try recorded, p2p_21, X3)."""
+    distortion is kept. The first may come from an earlier run (`ctx.earlier`, earlier_first_try).
+    Returns (copies, the kept fit with every try recorded, p2p_21, X3)."""
     copies = prepared_copies(shape1, shape2, cfg)
     tries = []
     for r in range(max(1, int(cfg.get("restarts", 1)))):
-        fit = fit_seed(copies, cfg, r, ctx=ctx)
-        t1 = time.perf_counter()
-        p2p_21, X3 = output_map(shape1, shape2, copies["c1"], copies["c2"], fit["X3"], fit["C12"], cfg)
-        tries.append({"fit": fit, "p2p_21": p2p_21, "X3": X3, "distortion": map_distortion(p2p_21, shape1, shape2),
-                      "output_s": time.perf_counter() - t1})
+        done = earlier_first_try(getattr(ctx, "earlier", None), cfg, copies["c1"], shape1) if r == 0 else None
+        if done is None:
+            fit = fit_seed(copies, cfg, r, ctx=ctx)
+            t1 = time.perf_counter()
+            p2p_21, X3 = output_map(shape1, shape2, copies["c1"], copies["c2"], fit["X3"], fit["C12"], cfg)
+            done = {"fit": fit, "p2p_21": p2p_21, "X3": X3, "output_s": time.perf_counter() - t1, "reused_s": 0.0}
+        tries.append({**done, "distortion": map_distortion(done["p2p_21"], shape1, shape2)})
         if tries[-1]["distortion"] <= float(cfg.get("restart_above", 0.0)):
             break
     kept = min(range(len(tries)), key=lambda i: tries[i]["distortion"])
@@ -198,6 +224,8 @@ def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict
                    "loop_s": sum(t["fit"]["info"]["loop_s"] for t in tries),
                    "iterations_all": [t["fit"]["info"]["iterations"] for t in tries],
                    "output_all_s": sum(t["output_s"] for t in tries)}
+    if tries[0]["reused_s"]:  # counted in the row's match time (eval.evaluate.score_pair)
+        fit["info"].update({"reused_s": tries[0]["reused_s"], "restart_reused": tries[0]["fit"]["info"]["restart_reused"]})
     return copies, fit, tries[kept]["p2p_21"], tries[kept]["X3"]
 
 

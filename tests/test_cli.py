@@ -49,3 +49,18 @@ def test_both_spellings_naming_different_folders_is_an_error(tmp_path):
                                        "--out", str(tmp_path / "b"), "--no-plot"])
     assert result.exit_code == 2 and "give --results only" in result.output
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_reuse_names_a_run_of_the_same_dataset_and_method(tmp_path):
+    res = tmp_path / "res"
+    invoke("run", "-m", "nn-xyz", "--pair", "blob_00,blob_03", "--results", str(res), "--no-plot")
+    run = next((res / "synthetic" / "nn-xyz").iterdir())
+    result = CliRunner().invoke(main, ["run", "-m", "nn-xyz", "--pair", "blob_00,blob_03", "--results", str(res),
+                                       "--no-plot", "--reuse", str(res)])
+    assert result.exit_code == 1 and "not a run folder (no run.json)" in result.output
+    result = CliRunner().invoke(main, ["run", "-m", "zoomout", "--pair", "blob_00,blob_03", "--results", str(res),
+                                       "--no-plot", "--reuse", str(run)])
+    assert result.exit_code == 1 and "nothing to reuse" in result.output and "'method': 'nn-xyz'" in result.output
+    out = invoke("run", "-m", "nn-xyz", "--pair", "blob_00,blob_03", "--set", "align=oracle", "--results", str(res),
+                 "--no-plot", "--reuse", str(run))
+    assert f"reusing the rows of {run.name}" in out

@@ -63,6 +63,42 @@ def test_rows_do_not_depend_on_jobs(tmp_path):
         assert abs(means[0][pid] - means[1][pid]) <= 1e-6 * means[0][pid]
 
 
+def test_a_restart_run_reading_its_first_fit_from_an_earlier_run_gives_the_fresh_rows(tmp_path):
+    """`run --reuse`: the first restart read from a one-fit run gives the rows a run that fits it again
+    gives, map for map; a run of other options is not read."""
+    from eval import store
+    from eval.runner import RunOptions, execute, plan_run
+
+    once = {"iterations": 8, "coarse_verts": 300, "align": "auto", "pose_sync": "off"}
+    plans = {"once": plan_run("synthetic", "snk", once, pairs=2, out=tmp_path / "once"),
+             "other": plan_run("synthetic", "snk", {**once, "iterations": 6}, pairs=2, out=tmp_path / "other")}
+    for plan in plans.values():
+        execute(plan, progress=False)
+    for above in (0.0, 1.0):  # every map refits once more / the first map is kept
+        sets = {**once, "restarts": 2, "restart_pick": "distortion", "restart_above": above}
+        fresh = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / f"fresh{above}")
+        read = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / f"read{above}",
+                        options=RunOptions(reuse=plans["once"].rdir))
+        not_read = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / f"not{above}",
+                            options=RunOptions(reuse=plans["other"].rdir))
+        for plan in (fresh, read, not_read):
+            execute(plan, progress=False)
+        rows = {name: {r["pair_id"]: r for r in store.load_rows(p.rdir)} for name, p in
+                (("fresh", fresh), ("read", read), ("not", not_read))}
+        assert len(rows["fresh"]) == 2 and rows["fresh"].keys() == rows["read"].keys() == rows["not"].keys()
+        for pid, row in rows["fresh"].items():
+            tries = len(row["info"]["restart_distortions"])
+            assert tries == (2 if above == 0.0 else 1)
+            assert rows["read"][pid]["info"]["restart_reused"]["run"] == plans["once"].rdir.name
+            assert rows["read"][pid]["info"]["reused_s"] > 0
+            assert "restart_reused" not in row["info"] and "restart_reused" not in rows["not"][pid]["info"]
+            for name in ("read", "not"):
+                assert rows[name][pid]["info"]["restart_distortions"] == row["info"]["restart_distortions"]
+                assert rows[name][pid]["mean_error_x100"] == row["mean_error_x100"]
+                assert np.array_equal(store.load_arrays(read.rdir if name == "read" else not_read.rdir, pid)["p2p_21"],
+                                      store.load_arrays(fresh.rdir, pid)["p2p_21"])
+
+
 EIGEN_CHILD = r"""
 import hashlib, json, trimesh
 from threadpoolctl import threadpool_info
