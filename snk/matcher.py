@@ -180,15 +180,18 @@ def map_distortion(p2p_21: np.ndarray, shape1, shape2) -> float:
 RESTART_OPTIONS = ("restarts", "restart_pick", "restart_above")
 
 
-def earlier_first_try(earlier: dict | None, cfg: dict, c1, shape1) -> dict | None:
+def earlier_first_try(earlier: dict | None, cfg: dict, c1, shape1, shape2) -> dict | None:
     """The first restart (seed `seed`) read from an earlier run's row of this pair (`run --reuse`)
     where that run fitted once under every other option the same: the fit this one would redo. Its
-    seconds count at their recorded cost (`reused_s`); its X3 goes back to the copies' frame."""
+    seconds count at their recorded cost (`reused_s`), and so do the eigenpairs its output used (read
+    from the cache, as a fresh output's are); its X3 goes back to the copies' frame."""
     if not earlier or int(earlier["config"].get("restarts", 1)) != 1:
         return None
     others = lambda c: {k: v for k, v in c.items() if k not in RESTART_OPTIONS}  # noqa: E731
     if others(earlier["config"]) != others(cfg) or earlier.get("X3") is None or earlier.get("C12") is None:
         return None
+    for shape in (shape1, shape2):  # the row's preprocessing seconds include them (eval.evaluate.score_pair)
+        shape.spectral(max(cfg["zoomout_final"], cfg["k"]))
     X3 = np.asarray(earlier["X3"], dtype=np.float64)
     if c1 is not shape1:
         X3 = (X3 - c1.verts.mean(axis=0)) / np.sqrt(c1.area)
@@ -208,7 +211,7 @@ def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict
     copies = prepared_copies(shape1, shape2, cfg)
     tries = []
     for r in range(max(1, int(cfg.get("restarts", 1)))):
-        done = earlier_first_try(getattr(ctx, "earlier", None), cfg, copies["c1"], shape1) if r == 0 else None
+        done = earlier_first_try(getattr(ctx, "earlier", None), cfg, copies["c1"], shape1, shape2) if r == 0 else None
         if done is None:
             fit = fit_seed(copies, cfg, r, ctx=ctx)
             t1 = time.perf_counter()
