@@ -8,6 +8,7 @@ import platform
 import shutil
 import time
 import traceback
+import zipfile
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -124,7 +125,12 @@ def earlier_output(rdir, pair_id: str, method: str, align_info: dict) -> dict | 
         return None
     if any(info.get(k) != align_info.get(k) for k in POSE_KEYS) or not same_machine(row.get("versions"), versions()):
         return None
-    arrays = store.load_arrays(rdir, pair_id)
+    try:
+        arrays = store.load_arrays(rdir, pair_id)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):  # unreadable: the pair is fitted afresh
+        return None
+    if "p2p_21" not in arrays:
+        return None
     X3 = arrays.get("X3")
     if X3 is not None and "align_target_rotation" in align_info:  # undo the row's turn to the target's frame
         X3 = X3 @ np.asarray(align_info["align_target_rotation"])

@@ -97,6 +97,14 @@ def test_a_restart_run_reading_its_first_fit_from_an_earlier_run_gives_the_fresh
                 assert rows[name][pid]["mean_error_x100"] == row["mean_error_x100"]
                 assert np.array_equal(store.load_arrays(read.rdir if name == "read" else not_read.rdir, pid)["p2p_21"],
                                       store.load_arrays(fresh.rdir, pid)["p2p_21"])
+    # an unreadable earlier array file: that pair is fitted afresh, with the same row, and the run goes on
+    broken = sorted(rows["fresh"])[0]
+    (plans["once"].rdir / "pairs" / f"{broken}.npz").write_bytes(b"not a zip file")
+    again = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / "again", options=RunOptions(reuse=plans["once"].rdir))
+    execute(again, progress=False)
+    rows_again = {r["pair_id"]: r for r in store.load_rows(again.rdir)}
+    assert {pid: "restart_reused" in r["info"] for pid, r in rows_again.items()} == {pid: pid != broken for pid in rows["fresh"]}
+    assert all(rows_again[pid]["mean_error_x100"] == rows["fresh"][pid]["mean_error_x100"] for pid in rows["fresh"])
 
 
 EIGEN_CHILD = r"""
