@@ -172,10 +172,11 @@ def score(dataset, maps_dir, label, one_based, skip_missing, split, jobs, as_jso
 
 def check_reuse(folder: Path, plan) -> None:
     """`run --reuse`: the folder must be a run of the same dataset, split and method."""
-    spec_file = folder / "run.json"
-    if not spec_file.is_file():
+    from .store import read_row
+
+    spec = read_row(folder / "run.json")
+    if spec is None:
         raise click.ClickException(f"{folder}: not a run folder (no run.json); name RESULTS/DATASET/METHOD/KEY")
-    spec = json.loads(spec_file.read_text())
     mine = {k: plan.spec[k] for k in ("dataset", "split", "method")}
     theirs = {k: spec.get(k) for k in mine}
     if theirs != mine:

@@ -197,10 +197,8 @@ def earlier_first_try(earlier: dict | None, cfg: dict, c1, shape1, shape2) -> di
         X3 = (X3 - c1.verts.mean(axis=0)) / np.sqrt(c1.area)
     info = dict(earlier["info"])
     cost = sum(float(info.get(k, 0.0)) for k in ("setup_s", "loop_s", "output_s"))
-    fit = {"C12": np.asarray(earlier["C12"]), "info": {**info, "restart_reused": {"run": earlier["run"],
-                                                                                 "commit": earlier["commit"]}}}
-    return {"fit": fit, "p2p_21": np.asarray(earlier["p2p_21"], dtype=np.int64), "X3": X3, "output_s": 0.0,
-            "reused_s": cost}
+    return {"fit": {"C12": np.asarray(earlier["C12"]), "info": info}, "p2p_21": np.asarray(earlier["p2p_21"], dtype=np.int64),
+            "X3": X3, "output_s": 0.0, "reused_s": cost, "reused": {"run": earlier["run"], "commit": earlier["commit"]}}
 
 
 def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict, np.ndarray, np.ndarray]:
@@ -216,7 +214,7 @@ def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict
             fit = fit_seed(copies, cfg, r, ctx=ctx)
             t1 = time.perf_counter()
             p2p_21, X3 = output_map(shape1, shape2, copies["c1"], copies["c2"], fit["X3"], fit["C12"], cfg)
-            done = {"fit": fit, "p2p_21": p2p_21, "X3": X3, "output_s": time.perf_counter() - t1, "reused_s": 0.0}
+            done = {"fit": fit, "p2p_21": p2p_21, "X3": X3, "output_s": time.perf_counter() - t1}
         tries.append({**done, "distortion": map_distortion(done["p2p_21"], shape1, shape2)})
         if tries[-1]["distortion"] <= float(cfg.get("restart_above", 0.0)):
             break
@@ -227,8 +225,8 @@ def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict
                    "loop_s": sum(t["fit"]["info"]["loop_s"] for t in tries),
                    "iterations_all": [t["fit"]["info"]["iterations"] for t in tries],
                    "output_all_s": sum(t["output_s"] for t in tries)}
-    if tries[0]["reused_s"]:  # counted in the row's match time (eval.evaluate.score_pair)
-        fit["info"].update({"reused_s": tries[0]["reused_s"], "restart_reused": tries[0]["fit"]["info"]["restart_reused"]})
+    if "reused" in tries[0]:  # its seconds count in the row's match time (eval.evaluate.score_pair)
+        fit["info"].update({"reused_s": tries[0]["reused_s"], "restart_reused": tries[0]["reused"]})
     return copies, fit, tries[kept]["p2p_21"], tries[kept]["X3"]
 
 
