@@ -18,7 +18,8 @@ and without the contest (the pose rule's own pick), read off exactly.
 
     python bench/pose_gap.py --results RESULTS --dataset smal --zero-shot "snk[pose_contest=turns]" --readoff-only
 
-prints that read-off alone, for a run without an oracle run beside it (training pairs).
+prints that read-off alone, for a run without an oracle run beside it (training pairs); RESULTS may be a
+shipped folder, whose rows carry every contest's record (eval.export).
 """
 
 from __future__ import annotations

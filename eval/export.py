@@ -2,9 +2,10 @@
 report table regenerates on a clone that has neither the data nor the results folder.
 
 A shipped folder holds `runs.jsonl` (one line a run: its path, full specification and the protocol's
-pair count) and `pairs.csv.gz` (one line a pair: the figures a report reads). `eval.store.read_runs`
-reads such a folder as it reads a results folder; figures that need per-point errors (the median over
-all points, the curves) are stored once per run at export and shown only for exactly those pairs.
+pair count) and `pairs.csv.gz` (one line a pair: the figures a report reads, and for a contested pair
+every hypothesis's record). `eval.store.read_runs` reads such a folder as it reads a results folder;
+figures that need per-point errors (the median over all points, the curves) are stored once per run at
+export and shown only for exactly those pairs.
 """
 
 from __future__ import annotations
@@ -53,9 +54,27 @@ def library_versions(text) -> dict:
     return dict(item.split("=", 1) for item in text.split() if "=" in item)
 
 
+# What a pose contest stored per hypothesis, shipped so that another `contest_pick` reads off shipped rows.
+CONTEST_FIELDS = ("align_contest", "align_contest_objectives", "align_contest_diagnostics", "align_contest_errors_x100")
+
+
+def _rounded(value):
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items() if k != "seconds"}
+    return float(f"{value:.6g}") if isinstance(value, float) else value
+
+
+def contest_record(info: dict) -> str | None:
+    """A contested row's hypotheses (the rule's order), each one's objective, map diagnostics and error, as
+    one JSON field; None without a contest."""
+    if not info.get("align_contest_errors_x100"):
+        return None
+    return json.dumps({k: _rounded(info[k]) for k in CONTEST_FIELDS if k in info}, sort_keys=True)
+
+
 def pair_record(run_path: str, row: dict) -> dict:
     """One row as shipped: the figures, the seconds split, memory, diagnostics, seed, commit, processor,
-    libraries, pose choice."""
+    libraries, pose choice and, for a contested pair, every hypothesis's record (`contest_record`)."""
     rec = {"run": run_path, "pair_id": row["pair_id"], "status": row.get("status"),
            "error": (row.get("error") or "")[:200]}
     rec.update({k: row.get(k) for k in FIGURES})
@@ -65,7 +84,8 @@ def pair_record(run_path: str, row: dict) -> dict:
                 "commit": (row.get("versions") or {}).get("snk-bench-commit"),
                 "cpu": (row.get("versions") or {}).get("cpu"),
                 "align_choice": (row.get("info") or {}).get("align_choice"),
-                "libraries": libraries(row.get("versions") or {})})
+                "libraries": libraries(row.get("versions") or {}),
+                "align_contest": contest_record(row.get("info") or {})})
     return rec
 
 
@@ -165,7 +185,7 @@ def _row(rec: dict) -> dict:
     row["diagnostics"] = {k: val(k) for k in DIAGNOSTICS}
     row.update({"peak_rss_mb": val("peak_rss_mb"), "seed": val("seed"),
                 "versions": {"snk-bench-commit": val("commit"), "cpu": val("cpu"), **library_versions(val("libraries"))},
-                "info": {"align_choice": val("align_choice")}})
+                "info": {"align_choice": val("align_choice"), **json.loads(val("align_contest") or "{}")}})
     return row
 
 

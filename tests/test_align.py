@@ -253,11 +253,12 @@ def test_the_orientation_pick_keeps_a_direct_map_over_a_mirrored_one_of_lower_ob
 
 
 @pytest.mark.data
-def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(data_root, tmp_path):
+def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(data_root, tmp_path, bench_script):
     """FAUST_r training pair 054/058 is stored 96 degrees from the oracle pose and its rigid fit 3 degrees
     from it, so the default rule contests them. Run end to end with a nearest-neighbour matcher that
     reports an objective: the row keeps the hypothesis whose map is best oriented, and records each
-    hypothesis's objective, diagnostics and (scored after the choice) error. (The pair's own rule: the
+    hypothesis's objective, diagnostics and (scored after the choice) error; an export ships that record,
+    so every pick reads off the shipped rows as off the results folder. (The pair's own rule: the
     collection's synchronisation, over the training split, is off.)"""
     from scipy.spatial import cKDTree
 
@@ -291,6 +292,19 @@ def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(dat
     assert rows["orientation"]["info"]["align_choice"] == max(diag, key=lambda k: diag[k]["orientation"])
     objectives = rows["objective"]["info"]["align_contest_objectives"]
     assert rows["objective"]["info"]["align_choice"] == min(objectives, key=objectives.get)
+
+    from eval.export import export_runs
+
+    readoff = bench_script("pose_gap").contest_readoff
+    export_runs(store.read_runs(tmp_path), tmp_path / "shipped", {})
+    shipped = {r.spec["config"]["contest_pick"]: r.ok for r in store.read_runs(tmp_path / "shipped")}
+    assert set(shipped) == set(rows)
+    for pick, row in rows.items():
+        back = shipped[pick][0]["info"]
+        assert back["align_contest"] == row["info"]["align_contest"]
+        assert back["align_contest_errors_x100"] == pytest.approx(row["info"]["align_contest_errors_x100"], rel=1e-5)
+        for name in (a := readoff([row])):
+            assert readoff(shipped[pick])[name] == pytest.approx(a[name], rel=1e-5)
 
 
 def test_close_calls_name_the_pairs_a_lower_score_contest_would_add(bench_script):
