@@ -59,6 +59,7 @@ CONTEST_FIELDS = ("align_contest", "align_contest_objectives", "align_contest_di
 
 
 def _rounded(value):
+    """Floats to the 6 significant digits the CSV keeps, nested; a diagnostic's seconds are left out."""
     if isinstance(value, dict):
         return {k: _rounded(v) for k, v in value.items() if k != "seconds"}
     return float(f"{value:.6g}") if isinstance(value, float) else value

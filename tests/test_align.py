@@ -303,8 +303,10 @@ def test_a_contested_real_pair_stores_every_hypothesis_diagnostics_and_error(dat
         back = shipped[pick][0]["info"]
         assert back["align_contest"] == row["info"]["align_contest"]
         assert back["align_contest_errors_x100"] == pytest.approx(row["info"]["align_contest_errors_x100"], rel=1e-5)
-        for name in (a := readoff([row])):
-            assert readoff(shipped[pick])[name] == pytest.approx(a[name], rel=1e-5)
+        mine, theirs = readoff([row]), readoff(shipped[pick])
+        assert set(theirs) == set(mine)
+        for name in mine:
+            assert theirs[name] == pytest.approx(mine[name], rel=1e-5)
 
 
 def test_close_calls_name_the_pairs_a_lower_score_contest_would_add(bench_script):
