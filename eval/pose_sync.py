@@ -217,3 +217,83 @@ def pair_record(entry: dict, root, pair, prior: str, contest: str) -> dict:
         return {"pair": pair.id, "error": f"{type(exc).__name__}: {exc}"}
     return {"pair": pair.id, "source": pair.shape2, "target": pair.shape1, "choice": info["align_choice"],
             "candidates": {name: c["rotation"] for name, c in info["align_candidates"].items()}}
+
+
+# The half-turn vote: a run's contests between a pose and its half-turn, settled over the collection. A
+# turned map (left-right and front-back swapped) of a human is direct and near-isometric, and one pair's
+# orientation scores often tie on it; but whether a pair's pose is turned is set by its two shapes (the
+# collection's rotation of each one either holds or is turned about its long axis), so each pair's vote
+# tells on both of its shapes and the shapes' signs can be read from all of a run's votes at once. A
+# read-off over a finished run's contest records (bench/pose_gap.py), not a run option: docs/experiments.md s78.
+TURN_SIDE_DEG = 90.0  # a contested hypothesis this close to the pose the collection gives the pair is on its side
+
+
+def collection_degrees(info: dict) -> dict[str, float] | None:
+    """Each contested hypothesis's degrees from the pose the collection gives the pair (the candidate
+    `align_sync` names), as stored or from the row's candidates; None where the row holds neither."""
+    if info.get("align_contest_collection_deg"):
+        return info["align_contest_collection_deg"]
+    cands, sync, contest = info.get("align_candidates"), info.get("align_sync"), info.get("align_contest")
+    if not (cands and sync and contest) or sync.get("collection_choice") not in cands:
+        return None
+    col = cands[sync["collection_choice"]]["rotation"]
+    return {h: angle_between(cands[h]["rotation"], col) for h in contest}
+
+
+def turn_vote(info: dict) -> tuple[str, str, int] | None:
+    """(the hypothesis of highest orientation score on the collection's side, the one on the side of its
+    half-turn, +1 where the first scores higher and -1 where the second does), or None where the contest
+    has no record of the collection, one side holds no hypothesis or the two scores tie."""
+    degrees, diagnostics = collection_degrees(info), info.get("align_contest_diagnostics")
+    if not degrees or not diagnostics:
+        return None
+    score = {h: diagnostics[h]["orientation"] for h in degrees if h in diagnostics}
+    near = [h for h in score if degrees[h] < TURN_SIDE_DEG]
+    far = [h for h in score if degrees[h] >= TURN_SIDE_DEG]
+    if not near or not far:
+        return None
+    best_near, best_far = max(near, key=score.get), max(far, key=score.get)
+    if score[best_near] == score[best_far]:
+        return None
+    return best_near, best_far, 1 if score[best_near] > score[best_far] else -1
+
+
+def vote_turns(votes: dict[tuple[str, str], int], starts: int = 200, seed: int = 0) -> dict[str, int]:
+    """One sign a shape such that pair (a, b) keeps the collection's side where x_a x_b = +1, chosen to
+    agree with as many of the pairs' votes (+1 or -1) as it can: the best of seeded random starts, each
+    improved by flipping one shape while that helps. Every vote counts once, whatever its margin (one
+    wrong pair with a large margin must not outvote a shape's other pairs). The signs are defined up to
+    one flip of each connected part of the pairs' graph, which no pair sees."""
+    names = sorted({s for pair in votes for s in pair})
+    idx = {s: i for i, s in enumerate(names)}
+    W = np.zeros((len(names), len(names)))
+    for (a, b), v in votes.items():
+        W[idx[a], idx[b]] += v
+        W[idx[b], idx[a]] += v
+    rng = np.random.default_rng(seed)
+    best, best_value = None, -np.inf
+    for _ in range(starts):
+        x = rng.choice([-1.0, 1.0], len(names))
+        gain = -2.0 * x * (W @ x)  # what flipping each shape would add to x W x / 2
+        while gain.size and gain.max() > 1e-9:
+            k = int(gain.argmax())
+            x[k] = -x[k]
+            gain = -2.0 * x * (W @ x)
+        value = x @ W @ x
+        if value > best_value + 1e-9:
+            best, best_value = x.copy(), value
+    return {s: int(best[i]) for s, i in idx.items()} if names else {}
+
+
+def voted_picks(infos: dict[str, dict]) -> dict[str, str]:
+    """{pair id: the hypothesis the half-turn vote keeps} over a run's contested rows (`infos`: pair id
+    "<a>__<b>" -> the row's info), for every contest that casts a vote (`turn_vote`); the others are left
+    to the run's own pick."""
+    cast = {pid: turn_vote(info) for pid, info in infos.items()}
+    cast = {pid: v for pid, v in cast.items() if v}
+    signs = vote_turns({tuple(pid.split("__")): v[2] for pid, v in cast.items()})
+    out = {}
+    for pid, (near, far, _) in cast.items():
+        a, b = pid.split("__")
+        out[pid] = near if signs[a] * signs[b] > 0 else far
+    return out
