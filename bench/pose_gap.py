@@ -63,16 +63,20 @@ def recurring_shapes(pair_ids: list[str], top: int = 5) -> list[tuple[str, int]]
 
 
 def contest_readoff(rows: list[dict]) -> dict[str, dict]:
-    """From a run's rows, what each `contest_pick` (and the better fit, by the truth, and the pose rule's
-    own pick without the contest) would give: the run's mean with each contested pair at that pick's
-    hypothesis, and on how many contests it picked the better fit. Exact: contested rows store every
-    hypothesis's objective, diagnostics and error."""
+    """From a run's rows, what each `contest_pick` (and the better fit, by the truth, the pose rule's own
+    pick without the contest, and the half-turn vote over all of the rows, eval.pose_sync.voted_picks)
+    would give: the run's mean with each contested pair at that pick's hypothesis, and on how many
+    contests it picked the better fit. Exact: contested rows store every hypothesis's objective,
+    diagnostics and error."""
     from eval.align import CONTEST_PICKS, contest_winner
+    from eval.pose_sync import voted_picks
 
     contested = [r for r in rows if r["info"].get("align_contest_errors_x100")]
     out = {}
     first = all(r["info"].get("align_contest") for r in contested)  # rows that name the rule's own pick
-    for pick in (*CONTEST_PICKS, "the better fit", *(["no contest"] if contested and first else [])):
+    voted = voted_picks({r["pair_id"]: r["info"] for r in contested if "pair_id" in r})
+    extra = (["no contest"] if contested and first else []) + (["half-turn vote"] if voted else [])
+    for pick in (*CONTEST_PICKS, "the better fit", *extra):
         total, better = 0.0, 0
         for r in rows:
             info = r["info"]
@@ -84,6 +88,10 @@ def contest_readoff(rows: list[dict]) -> dict[str, dict]:
                 name = min(errors, key=errors.get)
             elif pick == "no contest":  # the hypothesis the pose rule chose before the contest
                 name = info["align_contest"][0]
+            elif pick == "half-turn vote" and r.get("pair_id") in voted:
+                name = voted[r["pair_id"]]
+            elif pick == "half-turn vote":  # a contest without a vote keeps the run's own pick
+                name = info["align_choice"]
             else:
                 name = contest_winner(pick, info["align_contest_objectives"], info["align_contest_diagnostics"])
             total += errors[name]

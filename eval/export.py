@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .pose_sync import collection_degrees
 from .provenance import PACKAGES
 
 RUNS_FILE, PAIRS_FILE = "runs.jsonl", "pairs.csv.gz"
@@ -55,7 +56,9 @@ def library_versions(text) -> dict:
 
 
 # What a pose contest stored per hypothesis, shipped so that another `contest_pick` reads off shipped rows.
-CONTEST_FIELDS = ("align_contest", "align_contest_objectives", "align_contest_diagnostics", "align_contest_errors_x100")
+# With each hypothesis's degrees from the pose the collection gives the pair, for the half-turn vote.
+CONTEST_FIELDS = ("align_contest", "align_contest_objectives", "align_contest_diagnostics", "align_contest_errors_x100",
+                  "align_contest_collection_deg")
 
 
 def _rounded(value):
@@ -66,10 +69,13 @@ def _rounded(value):
 
 
 def contest_record(info: dict) -> str | None:
-    """A contested row's hypotheses (the rule's order), each one's objective, map diagnostics and error, as
-    one JSON field; None without a contest."""
+    """A contested row's hypotheses (the rule's order), each one's objective, map diagnostics, error and,
+    where the collection named a pose for the pair, degrees from it, as one JSON field; None without a
+    contest."""
     if not info.get("align_contest_errors_x100"):
         return None
+    degrees = collection_degrees(info)
+    info = {**info, **({"align_contest_collection_deg": degrees} if degrees else {})}
     return json.dumps({k: _rounded(info[k]) for k in CONTEST_FIELDS if k in info}, sort_keys=True)
 
 

@@ -243,9 +243,10 @@ def collection_degrees(info: dict) -> dict[str, float] | None:
 def turn_vote(info: dict) -> tuple[str, str, int] | None:
     """(the hypothesis of highest orientation score on the collection's side, the one on the side of its
     half-turn, +1 where the first scores higher and -1 where the second does), or None where the contest
-    has no record of the collection, one side holds no hypothesis or the two scores tie."""
+    holds no half-turn about the target's long axis (`pose_contest=turns`), has no record of the
+    collection, one side holds no hypothesis or the two scores tie."""
     degrees, diagnostics = collection_degrees(info), info.get("align_contest_diagnostics")
-    if not degrees or not diagnostics:
+    if not degrees or not diagnostics or not any(h.endswith("-turn0") for h in degrees):
         return None
     score = {h: diagnostics[h]["orientation"] for h in degrees if h in diagnostics}
     near = [h for h in score if degrees[h] < TURN_SIDE_DEG]

@@ -335,3 +335,89 @@ def test_under_fitted_poses_the_collection_s_rotation_replaces_a_near_choice_and
     assert run_label(before) == "snk[pose_sync_pose=candidate]"
     with pytest.raises(ValueError, match="pose_sync_pose"):
         plan_run("synthetic", "snk", {"pose_sync_pose": "maybe"}, out=tmp_path)
+
+
+def _turn_info(degrees: dict, orientation: dict, errors: dict | None = None) -> dict:
+    """A contested row's info as the half-turn vote reads it: each hypothesis's degrees from the
+    collection's pose, its map's orientation score and its error."""
+    return {"align_contest": list(degrees), "align_contest_collection_deg": degrees,
+            "align_contest_diagnostics": {h: {"orientation": o, "distortion": 0.03} for h, o in orientation.items()},
+            "align_contest_errors_x100": errors or dict.fromkeys(degrees, 1.0),
+            "align_choice": max(orientation, key=orientation.get)}
+
+
+def test_a_pair_votes_for_the_side_of_its_best_oriented_hypothesis():
+    from eval.pose_sync import turn_vote
+
+    three = _turn_info({"fit-trimmed": 10.0, "fit": 3.0, "fit-turn0": 176.0}, {"fit-trimmed": 0.90, "fit": 0.93, "fit-turn0": 0.92})
+    assert turn_vote(three) == ("fit", "fit-turn0", 1)
+    assert turn_vote(_turn_info({"fit": 178.0, "fit-turn0": 2.0}, {"fit": 0.95, "fit-turn0": 0.91})) == ("fit-turn0", "fit", -1)
+    # no half-turn in the contest, one side empty, a tie, or no record of the collection: no vote
+    assert turn_vote(_turn_info({"none": 0.0, "fit": 150.0}, {"none": 0.9, "fit": 0.8})) is None
+    assert turn_vote(_turn_info({"fit": 5.0, "fit-turn0": 60.0}, {"fit": 0.9, "fit-turn0": 0.8})) is None
+    assert turn_vote(_turn_info({"fit": 5.0, "fit-turn0": 175.0}, {"fit": 0.9, "fit-turn0": 0.9})) is None
+    bare = _turn_info({"fit": 5.0, "fit-turn0": 175.0}, {"fit": 0.9, "fit-turn0": 0.8})
+    bare.pop("align_contest_collection_deg")
+    assert turn_vote(bare) is None
+
+
+def test_the_collection_degrees_come_from_the_rows_candidates_where_not_stored():
+    from eval.pose_sync import collection_degrees
+
+    turn = _about([0, 0, 1], 180.0)
+    info = {"align_contest": ["fit", "fit-turn0"], "align_sync": {"collection_choice": "fit-trimmed"},
+            "align_candidates": {"fit": {"rotation": np.eye(3).tolist()},
+                                 "fit-turn0": {"rotation": turn.tolist()},
+                                 "fit-trimmed": {"rotation": _about([1, 0, 0], 10.0).tolist()}}}
+    degrees = collection_degrees(info)
+    assert set(degrees) == {"fit", "fit-turn0"}
+    assert degrees["fit"] == pytest.approx(10.0) and degrees["fit-turn0"] > 170.0
+    assert collection_degrees({**info, "align_sync": {}}) is None
+
+
+def test_the_half_turn_vote_mends_the_pairs_whose_own_scores_point_the_wrong_way():
+    """Ten shapes, three of them turned in the collection's pose: a pair is on the collection's side
+    exactly when its two shapes agree. Every pair's orientation score favours the right side except on
+    a fifth of the pairs, drawn at random; the vote over all pairs picks the right side on every pair,
+    and the signs it finds are the planted ones up to one flip of all."""
+    from eval.pose_sync import voted_picks, vote_turns
+
+    rng = np.random.default_rng(3)
+    sign = {f"s{i}": (-1 if i in (2, 5, 7) else 1) for i in range(10)}
+    names = sorted(sign)
+    infos, right, misled = {}, {}, 0
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            keep = sign[a] * sign[b] > 0
+            good, bad = 0.90 + 0.05 * rng.random(), 0.85 + 0.05 * rng.random()
+            lie = rng.random() < 0.2
+            misled += lie
+            if lie:
+                good, bad = bad, good
+            o_near, o_far = (good, bad) if keep else (bad, good)
+            pid = f"{a}__{b}"
+            infos[pid] = _turn_info({"fit": 4.0, "fit-turn0": 177.0}, {"fit": o_near, "fit-turn0": o_far},
+                                    {"fit": 3.0 if keep else 55.0, "fit-turn0": 55.0 if keep else 3.0})
+            right[pid] = "fit" if keep else "fit-turn0"
+    assert misled >= 6  # the draw misleads as many pairs as it is meant to
+    own = {pid: info["align_choice"] for pid, info in infos.items()}
+    assert sum(own[p] != right[p] for p in right) == misled
+    assert voted_picks(infos) == right
+    signs = vote_turns({tuple(p.split("__")): (1 if right[p] == "fit" else -1) for p in right})
+    assert len({signs[s] * sign[s] for s in names}) == 1
+
+
+def test_the_contest_readoff_gives_the_half_turn_votes_mean(bench_script):
+    """Four shapes, every pair's scores for the collection's side but a__b's (by 0.01): the other five
+    pairs keep all four shapes' poses, so the vote keeps a__b's too, where its own score turned it."""
+    def row(pid, o_fit, o_turn, e_fit, e_turn):
+        info = _turn_info({"fit": 3.0, "fit-turn0": 177.0}, {"fit": o_fit, "fit-turn0": o_turn},
+                          {"fit": e_fit, "fit-turn0": e_turn})
+        info["align_contest_objectives"] = {"fit": 50.0, "fit-turn0": 49.0}
+        return {"pair_id": pid, "mean_error_x100": info["align_contest_errors_x100"][info["align_choice"]], "info": info}
+
+    rows = [row("a__b", 0.90, 0.91, 2.0, 50.0)] + [row(p, 0.95, 0.80, 3.0, 40.0)
+                                                   for p in ("a__c", "a__d", "b__c", "b__d", "c__d")]
+    r = bench_script("pose_gap").contest_readoff(rows)
+    assert r["orientation"]["mean"] == pytest.approx((50 + 5 * 3) / 6) and r["orientation"]["better"] == 5
+    assert r["half-turn vote"]["mean"] == pytest.approx((2 + 5 * 3) / 6) and r["half-turn vote"]["better"] == 6

@@ -1,0 +1,73 @@
+"""The half-turn vote on training pairs: every pair among a few shapes of a split, each contested between
+its pose and the half-turn about the target's long axis (`snk --set pose_contest=turns`), then each
+contest settled by the run's own pick, by the vote over all of the pairs (eval.pose_sync.voted_picks),
+by the better fit (ground truth) and without the contest.
+
+    SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/turn_vote.py --dataset scape --split train --shapes 8 \
+        [--rotate] [--seed 7] [--jobs 1] --results RESULTS
+
+The vote needs a graph in which each shape meets several others, which a spread sample of a split's
+pairs does not give; so the run holds every pair among `--shapes` shapes spread over the split's list
+(8 shapes: 28 pairs, two or three SNK fits each, after the split's pose synchronisation). `--rotate`
+runs on a copy with every shape turned by its own seeded rotation (bench/invariance.py; regime ii, as
+SHREC'19 is stored). Rows go under RESULTS like any run's, so the script resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+
+def clique_pairs(pairs: list, k: int) -> list:
+    """The pairs among `k` shapes spread evenly over the (sorted) shapes of `pairs`."""
+    import numpy as np
+
+    names = sorted({s for p in pairs for s in (p.shape1, p.shape2)})
+    keep = {names[i] for i in np.unique(np.round(np.linspace(0, len(names) - 1, k)).astype(int))}
+    return [p for p in pairs if p.shape1 in keep and p.shape2 in keep]
+
+
+def main() -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from invariance import write_turned_copy
+    from pose_gap import contest_readoff
+
+    from eval import datasets as ds
+    from eval.runner import execute, plan_run
+    from eval.store import read_run
+    from protocols import get_protocol
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--dataset", default="scape")
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--shapes", type=int, default=8)
+    ap.add_argument("--rotate", action="store_true")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--results", required=True)
+    args = ap.parse_args()
+    results, entry, data_root = Path(args.results), get_protocol(args.dataset), None
+    name = entry["name"]
+    if args.rotate:
+        turned_root = results / "turned-data"
+        name = write_turned_copy(entry, ds.data_root(), turned_root, args.seed)
+        os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
+                                                                          str(turned_root / "protocols")]))
+        data_root = str(turned_root)
+    plan = plan_run(name, "snk", {"pose_contest": "turns"}, out=results, data_root=data_root, split=args.split)
+    plan.pairs = clique_pairs(plan.pairs, args.shapes)
+    execute(plan, jobs=args.jobs)
+    chosen = {p.id for p in plan.pairs}
+    rows = [r for r in read_run(plan.rdir).ok if r["pair_id"] in chosen]
+    readoff = contest_readoff(rows)
+    contests = next(iter(readoff.values()))["contests"]
+    print(f"{name} {args.split}, {len(rows)} pairs among {args.shapes} shapes ({contests} contested), mean x100:")
+    for pick, r in readoff.items():
+        print(f"  {pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
+
+
+if __name__ == "__main__":
+    main()
