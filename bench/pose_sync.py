@@ -134,10 +134,11 @@ def score(args) -> None:
 def rule_contest(r: dict) -> list[str]:
     """The rule's own contest of a collected pair under the default `pose_contest=far` (eval.align.choose_pose):
     an upright choice turned more than UPRIGHT_ANGLE from the stored pose against the stored pose."""
-    from eval.align import UPRIGHT_ANGLE, rotation_angle
+    from eval.align import rotation_angle, upright_contest
 
-    turned = r["prior"] != "none" and rotation_angle(np.asarray(r["candidates"][r["choice"]])) > UPRIGHT_ANGLE
-    return ["none", r["choice"]] if turned else []
+    if r["prior"] == "none":
+        return []
+    return upright_contest(r["choice"], rotation_angle(np.asarray(r["candidates"][r["choice"]])))
 
 
 def fitted_apart(rows: list[dict], sync: dict) -> list[tuple[dict, float]]:

@@ -160,8 +160,13 @@ def choose_pose(scores: dict, prior: str, angles: dict | None = None, contest: s
         return best, ([best, rival] if contest == "turns" else [])
     if best == "none" or scores[best] >= UPRIGHT_MARGIN * scores["none"]:
         return "none", []
-    far = angles is not None and angles[best] > UPRIGHT_ANGLE
-    return best, (["none", best] if far and contest != "off" else [])
+    return best, (upright_contest(best, angles[best]) if angles is not None and contest != "off" else [])
+
+
+def upright_contest(choice: str, degrees_from_stored: float) -> list[str]:
+    """The contest of an upright choice (`pose_contest=far`): against the stored pose where it is turned
+    more than UPRIGHT_ANGLE degrees from it, else none."""
+    return ["none", choice] if choice != "none" and degrees_from_stored > UPRIGHT_ANGLE else []
 
 
 def canonical_frame(points: np.ndarray) -> np.ndarray:
