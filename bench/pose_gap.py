@@ -19,7 +19,8 @@ and without the contest (the pose rule's own pick), read off exactly.
     python bench/pose_gap.py --results RESULTS --dataset smal --zero-shot "snk[pose_contest=turns]" --readoff-only
 
 prints that read-off alone, for a run without an oracle run beside it (training pairs); RESULTS may be a
-shipped folder, whose rows carry every contest's record (eval.export).
+shipped folder, whose rows carry every contest's record (eval.export). `--outside-sample N` takes the
+means over the pairs outside the split's N-pair spread sample, for a rule drawn up on that sample.
 """
 
 from __future__ import annotations
@@ -62,12 +63,13 @@ def recurring_shapes(pair_ids: list[str], top: int = 5) -> list[tuple[str, int]]
     return [(name, n) for name, n in counts.most_common(top) if n > 1]
 
 
-def contest_readoff(rows: list[dict]) -> dict[str, dict]:
+def contest_readoff(rows: list[dict], scored: set[str] | None = None) -> dict[str, dict]:
     """From a run's rows, what each `contest_pick` (and the better fit, by the truth, the pose rule's own
     pick without the contest, and the half-turn vote over all of the rows, eval.pose_sync.voted_picks)
     would give: the run's mean with each contested pair at that pick's hypothesis, and on how many
     contests it picked the better fit. Exact: contested rows store every hypothesis's objective,
-    diagnostics and error."""
+    diagnostics and error. With `scored` (pair ids), the means and counts are over those rows alone; the
+    vote still hears every row."""
     from eval.align import CONTEST_PICKS, contest_winner
     from eval.pose_sync import voted_picks
 
@@ -76,9 +78,10 @@ def contest_readoff(rows: list[dict]) -> dict[str, dict]:
     first = all(r["info"].get("align_contest") for r in contested)  # rows that name the rule's own pick
     voted = voted_picks({r["pair_id"]: r["info"] for r in contested if "pair_id" in r})
     extra = (["no contest"] if contested and first else []) + (["half-turn vote"] if voted else [])
+    kept = [r for r in rows if scored is None or r.get("pair_id") in scored]
     for pick in (*CONTEST_PICKS, "the better fit", *extra):
         total, better = 0.0, 0
-        for r in rows:
+        for r in kept:
             info = r["info"]
             errors = info.get("align_contest_errors_x100")
             if not errors:
@@ -96,7 +99,8 @@ def contest_readoff(rows: list[dict]) -> dict[str, dict]:
                 name = contest_winner(pick, info["align_contest_objectives"], info["align_contest_diagnostics"])
             total += errors[name]
             better += errors[name] == min(errors.values())
-        out[pick] = {"mean": total / len(rows), "better": better, "contests": len(contested)}
+        out[pick] = {"mean": total / len(kept), "better": better,
+                     "contests": sum(bool(r["info"].get("align_contest_errors_x100")) for r in kept)}
     return out
 
 
@@ -177,18 +181,28 @@ def report(records: list[dict], near: float, worse: float, readoff: dict | None 
             print("  shapes in several of them: " + ", ".join(f"{name} ({n})" for name, n in shapes))
 
 
-def print_readoff(results: Path, dataset: str, label: str) -> None:
-    """The contest read-off of the largest run labelled `label` on `dataset`, whatever its split."""
+def print_readoff(results: Path, dataset: str, label: str, outside_sample: int | None = None) -> None:
+    """The contest read-off of the largest run labelled `label` on `dataset`, whatever its split; with
+    `outside_sample` N, the means over the pairs outside the split's N-pair spread sample (pairs held out
+    from an analysis of that sample)."""
+    from eval import datasets as ds
     from protocols import get_protocol
 
-    name = get_protocol(dataset)["name"]
-    runs = labelled_runs(results, name, label)
+    entry = get_protocol(dataset)
+    runs = labelled_runs(results, entry["name"], label)
     if not runs:
-        raise SystemExit(f"no {name} run labelled {label!r} in {results}")
+        raise SystemExit(f"no {entry['name']} run labelled {label!r} in {results}")
     run = next(iter(runs.values()))
-    readoff = contest_readoff(run.ok)
+    scored = None
+    if outside_sample:
+        pairs = ds.all_pairs(entry, ds.data_root(), run.spec.get("split", "test"))[0]
+        sample = {p.id for p in ds.spread_sample(pairs, outside_sample)}
+        scored = {r["pair_id"] for r in run.ok} - sample
+    readoff = contest_readoff(run.ok, scored)
     contests = next(iter(readoff.values()))["contests"]
-    print(f"{run.rdir}: {len(run.ok)} pairs, mean of the pair means {np.mean([r['mean_error_x100'] for r in run.ok]):.2f}, "
+    rows = [r for r in run.ok if scored is None or r["pair_id"] in scored]
+    where = f" outside the {outside_sample}-pair spread sample" if outside_sample else ""
+    print(f"{run.rdir}: {len(rows)} pairs{where}, mean of the pair means {np.mean([r['mean_error_x100'] for r in rows]):.2f}, "
           f"{contests} contested")
     for pick, r in readoff.items():
         print(f"  {pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
@@ -205,9 +219,11 @@ def main() -> None:
     ap.add_argument("--worse", type=float, default=5.0)
     ap.add_argument("--readoff-only", action="store_true",
                     help="only the contest read-off of the --zero-shot run (no oracle run needed: training pairs)")
+    ap.add_argument("--outside-sample", type=int, default=None, metavar="N",
+                    help="with --readoff-only: means over the pairs outside the split's N-pair spread sample")
     args = ap.parse_args()
     if args.readoff_only:
-        print_readoff(args.results, args.dataset, args.zero_shot)
+        print_readoff(args.results, args.dataset, args.zero_shot, args.outside_sample)
         return
     records, readoff = measured_pairs(args.results, args.oracle_results or args.results, args.dataset, args.zero_shot,
                                       args.oracle)

@@ -421,3 +421,7 @@ def test_the_contest_readoff_gives_the_half_turn_votes_mean(bench_script):
     r = bench_script("pose_gap").contest_readoff(rows)
     assert r["orientation"]["mean"] == pytest.approx((50 + 5 * 3) / 6) and r["orientation"]["better"] == 5
     assert r["half-turn vote"]["mean"] == pytest.approx((2 + 5 * 3) / 6) and r["half-turn vote"]["better"] == 6
+    # scored on a__b alone, the vote still hears the other five pairs
+    alone = bench_script("pose_gap").contest_readoff(rows, {"a__b"})
+    assert alone["orientation"]["mean"] == pytest.approx(50.0) and alone["half-turn vote"]["mean"] == pytest.approx(2.0)
+    assert alone["half-turn vote"]["contests"] == 1
