@@ -166,3 +166,13 @@ def test_pose_sync_contest_reads_each_thresholds_pick_off_the_contestants_fits(b
     assert "4 pairs with every contestant fitted" in out
     assert [line.split()[-2:] for line in out.splitlines() if "mean error" in line or "contests held" in line] == \
         [["9.00", "2.00"], ["4", "0"]]
+
+
+def test_turn_vote_runs_every_pair_among_shapes_spread_over_the_split(bench_script):
+    from eval.datasets import Pair
+
+    names = [f"m{i:02d}" for i in range(10)]
+    pairs = [Pair("d", a, b, a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    chosen = bench_script("turn_vote").clique_pairs(pairs, 4)
+    shapes = sorted({s for p in chosen for s in (p.shape1, p.shape2)})
+    assert shapes == ["m00", "m03", "m06", "m09"] and len(chosen) == 6  # the ends and even steps between
