@@ -76,9 +76,9 @@ def contest_readoff(rows: list[dict], scored: set[str] | None = None) -> dict[st
     contested = [r for r in rows if r["info"].get("align_contest_errors_x100")]
     out = {}
     first = all(r["info"].get("align_contest") for r in contested)  # rows that name the rule's own pick
-    voted = voted_picks({r["pair_id"]: r["info"] for r in contested if "pair_id" in r})
+    voted = voted_picks({r["pair_id"]: r["info"] for r in contested})
     extra = (["no contest"] if contested and first else []) + (["half-turn vote"] if voted else [])
-    kept = [r for r in rows if scored is None or r.get("pair_id") in scored]
+    kept = [r for r in rows if scored is None or r["pair_id"] in scored]
     for pick in (*CONTEST_PICKS, "the better fit", *extra):
         total, better = 0.0, 0
         for r in kept:
@@ -91,7 +91,7 @@ def contest_readoff(rows: list[dict], scored: set[str] | None = None) -> dict[st
                 name = min(errors, key=errors.get)
             elif pick == "no contest":  # the hypothesis the pose rule chose before the contest
                 name = info["align_contest"][0]
-            elif pick == "half-turn vote" and r.get("pair_id") in voted:
+            elif pick == "half-turn vote" and r["pair_id"] in voted:
                 name = voted[r["pair_id"]]
             elif pick == "half-turn vote":  # a contest without a vote keeps the run's own pick
                 name = info["align_choice"]
@@ -102,6 +102,13 @@ def contest_readoff(rows: list[dict], scored: set[str] | None = None) -> dict[st
         out[pick] = {"mean": total / len(kept), "better": better,
                      "contests": sum(bool(r["info"].get("align_contest_errors_x100")) for r in kept)}
     return out
+
+
+def print_picks(readoff: dict, indent: str = "  ") -> None:
+    """One line a pick of a `contest_readoff`: its mean and how often it kept the better fit."""
+    contests = next(iter(readoff.values()))["contests"]
+    for pick, r in readoff.items():
+        print(f"{indent}{pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
 
 
 def labelled_runs(results: Path, dataset_name: str, label: str) -> dict:
@@ -164,8 +171,7 @@ def report(records: list[dict], near: float, worse: float, readoff: dict | None 
     contests = next(iter(readoff.values()))["contests"] if readoff else 0
     if contests:
         print(f"  the zero-shot run's mean under each contest pick, read off its {contests} contested rows:")
-        for pick, r in readoff.items():
-            print(f"    {pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
+        print_picks(readoff, "    ")
     for title, keep in ((f"zero-shot worse by more than {worse:g}", lambda r: r["zs"] - r["oracle"] > worse),
                         (f"oracle worse by more than {worse:g}", lambda r: r["oracle"] - r["zs"] > worse)):
         rows = [r for r in records if keep(r)]
@@ -204,8 +210,7 @@ def print_readoff(results: Path, dataset: str, label: str, outside_sample: int |
     where = f" outside the {outside_sample}-pair spread sample" if outside_sample else ""
     print(f"{run.rdir}: {len(rows)} pairs{where}, mean of the pair means {np.mean([r['mean_error_x100'] for r in rows]):.2f}, "
           f"{contests} contested")
-    for pick, r in readoff.items():
-        print(f"  {pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
+    print_picks(readoff)
 
 
 def main() -> None:

@@ -33,7 +33,7 @@ def clique_pairs(pairs: list, k: int) -> list:
 def main() -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from invariance import write_turned_copy
-    from pose_gap import contest_readoff
+    from pose_gap import contest_readoff, print_picks
 
     from eval import datasets as ds
     from eval.runner import execute, plan_run
@@ -65,8 +65,7 @@ def main() -> None:
     readoff = contest_readoff(rows)
     contests = next(iter(readoff.values()))["contests"]
     print(f"{name} {args.split}, {len(rows)} pairs among {args.shapes} shapes ({contests} contested), mean x100:")
-    for pick, r in readoff.items():
-        print(f"  {pick:<15} {r['mean']:.2f} (the better fit on {r['better']} of {contests})")
+    print_picks(readoff)
 
 
 if __name__ == "__main__":

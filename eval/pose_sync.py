@@ -265,6 +265,8 @@ def vote_turns(votes: dict[tuple[str, str], int], starts: int = 200, seed: int =
     improved by flipping one shape while that helps. Every vote counts once, whatever its margin (one
     wrong pair with a large margin must not outvote a shape's other pairs). The signs are defined up to
     one flip of each connected part of the pairs' graph, which no pair sees."""
+    if not votes:
+        return {}
     names = sorted({s for pair in votes for s in pair})
     idx = {s: i for i, s in enumerate(names)}
     W = np.zeros((len(names), len(names)))
@@ -276,14 +278,14 @@ def vote_turns(votes: dict[tuple[str, str], int], starts: int = 200, seed: int =
     for _ in range(starts):
         x = rng.choice([-1.0, 1.0], len(names))
         gain = -2.0 * x * (W @ x)  # what flipping each shape would add to x W x / 2
-        while gain.size and gain.max() > 1e-9:
+        while gain.max() > 1e-9:
             k = int(gain.argmax())
             x[k] = -x[k]
             gain = -2.0 * x * (W @ x)
         value = x @ W @ x
         if value > best_value + 1e-9:
             best, best_value = x.copy(), value
-    return {s: int(best[i]) for s, i in idx.items()} if names else {}
+    return {s: int(best[i]) for s, i in idx.items()}
 
 
 def voted_picks(infos: dict[str, dict]) -> dict[str, str]:

@@ -53,15 +53,16 @@ def test_contest_picks_read_off_stored_rows(bench_script):
     """Two contested rows and one plain row: each pick's mean takes that pick's hypothesis's error."""
     def contested(errors, objectives, orientation, distortion, choice):
         diag = {k: {"orientation": orientation[k], "distortion": distortion[k]} for k in errors}
-        return {"mean_error_x100": errors[choice], "info": {"align_choice": choice, "align_contest": list(errors),
-                                                            "align_contest_errors_x100": errors,
-                                                            "align_contest_objectives": objectives,
-                                                            "align_contest_diagnostics": diag}}
+        return {"pair_id": f"won-by-{choice}", "mean_error_x100": errors[choice],
+                "info": {"align_choice": choice, "align_contest": list(errors),
+                         "align_contest_errors_x100": errors,
+                         "align_contest_objectives": objectives,
+                         "align_contest_diagnostics": diag}}
     rows = [contested({"none": 50.0, "fit": 2.0}, {"none": 1.0, "fit": 2.0}, {"none": 0.8, "fit": 0.9},
                       {"none": 0.03, "fit": 0.04}, "fit"),
             contested({"none": 3.0, "fit": 30.0}, {"none": 2.0, "fit": 1.0}, {"none": 0.95, "fit": 0.7},
                       {"none": 0.05, "fit": 0.04}, "none"),
-            {"mean_error_x100": 4.0, "info": {}}]
+            {"pair_id": "plain", "mean_error_x100": 4.0, "info": {}}]
     r = bench_script("pose_gap").contest_readoff(rows)
     assert r["orientation"]["mean"] == pytest.approx((2 + 3 + 4) / 3) and r["orientation"]["better"] == 2
     assert r["objective"]["mean"] == pytest.approx((50 + 30 + 4) / 3) and r["objective"]["better"] == 0
