@@ -55,6 +55,14 @@ DEFAULT_POSE_CONTEST = "far"
 # loss picked the better fit on 9 (mean error x100 of its picks 14.78), the distortion on 13 (11.41), the
 # orientation score on 12 (8.19; the better fit of each pair: 5.31) (docs/experiments.md, section 37).
 CONTEST_PICKS = ("orientation", "distortion", "objective")
+# The options that choose the pose a fit starts from and nothing else: two fits from one pose that differ
+# only in these are the same fit (`run --reuse` reads one for the other).
+POSE_OPTIONS = ("align", "align_prior", "pose_contest", "contest_pick", "pose_sync", "pose_sync_trust",
+                "pose_sync_contest", "pose_sync_pose")
+# `vote` settles the half-turn contests of a whole run (eval.pose_sync.voted_picks) once its pairs have
+# finished; each pair keeps its orientation pick until then, and stores every hypothesis's map.
+VOTE_PICK = "vote"
+CONTEST_PICK_MODES = (*CONTEST_PICKS, VOTE_PICK)
 DEFAULT_CONTEST_PICK = "orientation"
 CONTEST_PICK_BEFORE = "objective"  # what runs stored before the option ran with
 
@@ -320,11 +328,12 @@ def with_choice(info: dict, name: str, objectives: dict, diagnostics: dict | Non
 
 
 def contest_winner(pick: str, objectives: dict, diagnostics: dict) -> str:
-    """The hypothesis a contest keeps under `pick` (CONTEST_PICKS); no ground truth is involved."""
+    """The hypothesis a contest keeps under `pick` (CONTEST_PICK_MODES; `vote`'s until the run's vote, the
+    orientation pick's); no ground truth is involved."""
     if pick == "objective":
         return min(objectives, key=objectives.get)
-    if pick == "orientation":
+    if pick in ("orientation", VOTE_PICK):
         return max(diagnostics, key=lambda name: diagnostics[name]["orientation"])
     if pick == "distortion":
         return min(diagnostics, key=lambda name: diagnostics[name]["distortion"])
-    raise ValueError(f"unknown contest_pick {pick!r}; choose from {', '.join(CONTEST_PICKS)}")
+    raise ValueError(f"unknown contest_pick {pick!r}; choose from {', '.join(CONTEST_PICK_MODES)}")

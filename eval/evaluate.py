@@ -15,7 +15,8 @@ from threadpoolctl import threadpool_limits
 
 from . import datasets as ds
 from . import store
-from .align import CONTEST_PICK_BEFORE, DEFAULT_POSE_CONTEST, align_source, contest_winner, pose_shapes, with_choice
+from .align import (CONTEST_PICK_BEFORE, DEFAULT_POSE_CONTEST, VOTE_PICK, align_source, contest_winner, pose_shapes,
+                    with_choice)
 from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
 from .matchers import MatchContext, load_plugins, run_matcher, warm_up
@@ -76,20 +77,22 @@ def seed_everything(seed: int) -> None:
 
 def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict,
                        ctx: MatchContext) -> tuple[dict, dict, dict]:
-    """The matcher's output, the alignment record, and the point maps of the hypotheses a contest did not
+    """The matcher's output, the alignment record, and the outputs from the hypotheses a contest did not
     keep (empty without one). Where the alignment left a contest between pose hypotheses
     (`align_contest`) and the matcher reports an objective of its own (`info.objective`, lower is
     better; SNK's loss), the matcher also runs from the other hypotheses, each with its own scratch
     folder, and `contest_pick` decides: the map with the highest orientation score, the lowest
-    distortion, or the lowest objective. No ground truth is involved."""
-    out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, ctx)
+    distortion, or the lowest objective. No ground truth is involved. An earlier run's output
+    (`ctx.earlier`) is offered to the one fit whose pose it came from."""
+    out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, offered(ctx, align_info, align_info.get("align_choice")))
     contest = align_info.get("align_contest") or []
     if len(contest) < 2 or "objective" not in out.get("info", {}):
         return out, align_info, {}
     outs = {align_info["align_choice"]: out}
     for name in contest:
         if name not in outs:
-            sub = dataclasses.replace(ctx, scratch=None if ctx.scratch is None else ctx.scratch / f"pose-{name}")
+            sub = dataclasses.replace(offered(ctx, align_info, name),
+                                      scratch=None if ctx.scratch is None else ctx.scratch / f"pose-{name}")
             outs[name] = run_matcher(plan.method, *pose_shapes(s1, s2, align_info, name), plan.cfg, sub)
     objectives = {name: float(o["info"]["objective"]) for name, o in outs.items()}
     diagnostics = {name: map_diagnostics(o["p2p_21"], s1, s2) for name, o in outs.items()}
@@ -99,11 +102,27 @@ def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict,
     curves = {name: o["info"]["loss_curve"]["total"] for name, o in outs.items() if "loss_curve" in o["info"]}
     if curves:
         record["align_contest_curves"] = curves
-    return outs[win], record, {name: np.asarray(o["p2p_21"], dtype=np.int64) for name, o in outs.items() if name != win}
+    return outs[win], record, {name: o for name, o in outs.items() if name != win}
 
 
-# What tells two rows' poses apart: the alignment's choice and rotations (with a contest, no reuse).
+# What tells two rows' poses apart: the alignment's choice and rotations.
 POSE_KEYS = ("align_choice", "align_rotation", "align_target_rotation")
+
+
+def hypothesis_pose(align_info: dict, name: str | None) -> dict:
+    """The pose a fit from hypothesis `name` of this alignment starts in, as a row records its own."""
+    pose = {k: align_info.get(k) for k in POSE_KEYS}
+    if name is not None and name != align_info.get("align_choice"):
+        pose.update(align_choice=name, align_rotation=align_info["align_candidates"][name]["rotation"])
+    return pose
+
+
+def offered(ctx: MatchContext, align_info: dict, name: str | None) -> MatchContext:
+    """The context of the fit from hypothesis `name`: the earlier output only where it came from that pose."""
+    earlier = ctx.earlier
+    if earlier is None or earlier["pose"] == hypothesis_pose(align_info, name):
+        return ctx
+    return dataclasses.replace(ctx, earlier=None)
 
 
 def same_machine(a: dict | None, b: dict | None) -> bool:
@@ -114,16 +133,15 @@ def same_machine(a: dict | None, b: dict | None) -> bool:
 
 def earlier_output(rdir, pair_id: str, method: str, align_info: dict) -> dict | None:
     """This pair's output stored in the run folder `rdir` (`run --reuse`), in the frame the matcher
-    returns it in; None unless that row is finished, by the same method, from the same pose with no
-    contest on either side, on the same processor and libraries. Those are the conditions under which
-    one configuration gives the same map twice (one BLAS thread a pair, docs/experiments.md s51)."""
+    returns it in, with the pose it was fitted from (`pose`, offered only to the fit from that pose,
+    `offered`); None unless that row is finished, by the same method, on the same processor and
+    libraries. Those are the conditions under which one configuration gives the same map twice (one
+    BLAS thread a pair, each fit seeded on its own: docs/experiments.md s51)."""
     row = store.read_row(store.row_path(rdir, pair_id))
     if not row or row.get("status") != "ok" or row.get("method") != method:
         return None
     info = row.get("info", {})
-    if info.get("align_contest") or align_info.get("align_contest"):
-        return None
-    if any(info.get(k) != align_info.get(k) for k in POSE_KEYS) or not same_machine(row.get("versions"), versions()):
+    if not same_machine(row.get("versions"), versions()):
         return None
     try:
         arrays = store.load_arrays(rdir, pair_id)
@@ -136,7 +154,25 @@ def earlier_output(rdir, pair_id: str, method: str, align_info: dict) -> dict | 
         X3 = X3 @ np.asarray(align_info["align_target_rotation"])
     return {"run": row.get("config_hash"), "commit": row["versions"].get("snk-bench-commit"), "config": row["config"],
             "info": {k: v for k, v in info.items() if not k.startswith("align")}, "p2p_21": arrays["p2p_21"],
-            "C12": arrays.get("C12"), "X3": X3}
+            "C12": arrays.get("C12"), "X3": X3, "pose": {k: info.get(k) for k in POSE_KEYS}}
+
+
+def output_arrays(out: dict, errors, with_sym: bool, align_info: dict) -> tuple[dict, dict]:
+    """(the arrays a row stores of one matcher output, its summary): the map, its per-point errors
+    (against the symmetric truth too where there is one), the functional map and the matcher's own
+    arrays, its deformed source turned back to the target's own frame."""
+    p2p_21 = np.asarray(out["p2p_21"], dtype=np.int64)
+    err = errors(p2p_21)
+    err_sym = errors(p2p_21, sym=True) if with_sym else None
+    arrays = {"p2p_21": p2p_21, "errors": err.astype(np.float32)}
+    if err_sym is not None:
+        arrays["errors_sym"] = err_sym.astype(np.float32)
+    if out.get("C12") is not None:
+        arrays["C12"] = np.asarray(out["C12"], dtype=np.float32)
+    arrays.update(out.get("arrays", {}))
+    if "X3" in arrays and "align_target_rotation" in align_info:  # back to the target's own frame
+        arrays["X3"] = (arrays["X3"] @ np.asarray(align_info["align_target_rotation"]).T).astype(np.float32)
+    return arrays, pair_summary(err, err_sym)
 
 
 def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
@@ -189,30 +225,25 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         extra_pre = float(info.get("preprocess_s", 0.0))
         t2 = time.perf_counter()
         errors = pair_scorer(plan.entry, plan.root, pair, s1, gt, plan.geodesic)
-        p2p_21 = np.asarray(out["p2p_21"], dtype=np.int64)
-        err = errors(p2p_21)
-        err_sym = errors(p2p_21, sym=True) if "sym1" in gt else None
-        row.update(pair_summary(err, err_sym))
+        arrays, summary = output_arrays(out, errors, "sym1" in gt, align_info)
+        row.update(summary)
         # a contest has already checked the winner's map
         row["diagnostics"] = (align_info.get("align_contest_diagnostics", {}).get(info.get("align_choice"))
-                              or map_diagnostics(p2p_21, s1, s2))
+                              or map_diagnostics(arrays["p2p_21"], s1, s2))
         if passed_over:  # scored after the choice, for analysis of the contest rule; the choice never reads it
-            info["align_contest_errors_x100"] = {
-                info["align_choice"]: row["mean_error_x100"],
-                **{name: float(100 * errors(m).mean()) for name, m in passed_over.items()}}
+            others = {name: output_arrays(o, errors, "sym1" in gt, align_info) for name, o in passed_over.items()}
+            info["align_contest_errors_x100"] = {info["align_choice"]: row["mean_error_x100"],
+                                                 **{name: o[1]["mean_error_x100"] for name, o in others.items()}}
+            if plan.cfg.get("contest_pick") == VOTE_PICK:  # every hypothesis's fit, for the run's vote to keep
+                outs = {info["align_choice"]: (out, (arrays, summary)), **{n: (passed_over[n], others[n]) for n in others}}
+                info["align_contest_fits"] = {n: o.get("info", {}) for n, (o, _) in outs.items()}
+                info["align_contest_summaries"] = {n: a[1] for n, (_, a) in outs.items()}
+                arrays = {**arrays, **{f"{k}@{n}": v for n, (_, a) in outs.items() for k, v in a[0].items()}}
         row.update({"status": "ok", "error": None, "n1": s1.n, "n2": s2.n,
                     "timings": {"load_s": load_s, "preprocess_s": spectral_s + extra_pre,
                                 "match_s": match_wall - extra_pre, "total_s": spectral_s + match_wall,
                                 "eval_s": time.perf_counter() - t2},
                     "peak_rss_mb": mem.peak, "peak_rss_delta_mb": mem.peak - mem.start, "info": info})
-        arrays = {"p2p_21": p2p_21, "errors": err.astype(np.float32)}
-        if err_sym is not None:
-            arrays["errors_sym"] = err_sym.astype(np.float32)
-        if out.get("C12") is not None:
-            arrays["C12"] = np.asarray(out["C12"], dtype=np.float32)
-        arrays.update(out.get("arrays", {}))
-        if "X3" in arrays and "align_target_rotation" in align_info:  # back to the target's own frame
-            arrays["X3"] = (arrays["X3"] @ np.asarray(align_info["align_target_rotation"]).T).astype(np.float32)
     except (Exception, PairLimitExceeded) as exc:  # one bad pair must not stop a benchmark of hundreds
         row.update({"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                     "traceback": traceback.format_exc(limit=8)})
@@ -222,3 +253,20 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
     if row["status"] == "ok":
         shutil.rmtree(ctx.scratch, ignore_errors=True)
     return {k: row.get(k) for k in ("pair_id", "status", "error", "mean_error_x100")}
+
+
+def kept_hypothesis(row: dict, arrays: dict, name: str, vote: dict) -> tuple[dict, dict]:
+    """A `contest_pick=vote` row and its arrays with the contest's hypothesis `name` kept: its map,
+    errors, matcher record, summary and diagnostics (score_pair stored them for every hypothesis),
+    with the vote's record (`align_vote`). What the row would be had the pair picked `name` itself."""
+    info = row["info"]
+    align = {k: v for k, v in info.items() if k.startswith("align")}
+    kept_info = {**info["align_contest_fits"][name], **align, "align_choice": name,
+                 "align_rotation": info["align_candidates"][name]["rotation"], "align_vote": vote}
+    suffix = f"@{name}"
+    kept_arrays = {**{k: v for k, v in arrays.items() if "@" in k},
+                   **{k[:-len(suffix)]: v for k, v in arrays.items() if k.endswith(suffix)}}
+    kept_row = {**row, **info["align_contest_summaries"][name], "diagnostics": info["align_contest_diagnostics"][name],
+                "info": kept_info}
+    return kept_row, kept_arrays
+

@@ -11,12 +11,12 @@ from protocols import get_protocol
 
 from . import datasets as ds
 from . import store
-from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICKS, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST,
-                    WKS_MODES, contests_possible, resolve_prior)
+from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MODES, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST,
+                    VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
 from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
                         NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES,
-                        SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, check_trust, sync_rule)
+                        SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
 
 # What `align=auto` sets where a configuration leaves an option out: today's defaults, and what runs
 # stored before each option ran with (for their labels). Which options apply depends on the others.
@@ -92,8 +92,10 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
                              f"choose from {', '.join(SYNC_CONTEST_MODES)}")
         if cfg.get("pose_sync_pose", DEFAULT_SYNC_POSE) not in SYNC_POSE_MODES:
             raise ValueError(f"unknown pose_sync_pose {cfg['pose_sync_pose']!r}; choose from {', '.join(SYNC_POSE_MODES)}")
-        if cfg.get("contest_pick", DEFAULT_CONTEST_PICK) not in CONTEST_PICKS:
-            raise ValueError(f"unknown contest_pick {cfg['contest_pick']!r}; choose from {', '.join(CONTEST_PICKS)}")
+        if cfg.get("contest_pick", DEFAULT_CONTEST_PICK) not in CONTEST_PICK_MODES:
+            raise ValueError(f"unknown contest_pick {cfg['contest_pick']!r}; choose from {', '.join(CONTEST_PICK_MODES)}")
+        if cfg.get("contest_pick") == VOTE_PICK:
+            check_vote(cfg)
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")
@@ -115,11 +117,24 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         spec["align_rule"] = ALIGN_RULES[cfg["align"]]
     if cfg.get("pose_sync") == "on":
         spec["pose_sync_rule"] = sync_rule(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
+    if cfg.get("contest_pick") == VOTE_PICK:
+        spec["vote_rule"] = VOTE_RULE
     helpers = helper_configs(cfg)
     if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
         spec["helpers"] = helpers
     return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
                    store.run_dir(store.results_root(out), spec), spec, notes, options or RunOptions())
+
+
+def check_vote(cfg: dict) -> None:
+    """`contest_pick=vote` settles half-turn contests against the collection's pose: without them it
+    would silently be the orientation pick."""
+    needs = {"pose_contest": "turns", "pose_sync": "on", "align_prior": "none"}
+    wrong = {k: cfg.get(k) for k, v in needs.items() if cfg.get(k) != v}
+    if wrong:
+        raise ValueError("contest_pick=vote needs the half-turn contests and the collection's pose ("
+                         + ", ".join(f"{k}={v}" for k, v in needs.items()) + "); this run has "
+                         + ", ".join(f"{k}={v}" for k, v in wrong.items()))
 
 
 def auto_options(cfg: dict, fill: dict) -> list[str]:

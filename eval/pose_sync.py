@@ -224,8 +224,14 @@ def pair_record(entry: dict, root, pair, prior: str, contest: str) -> dict:
 # orientation scores often tie on it; but whether a pair's pose is turned is set by its two shapes (the
 # collection's rotation of each one either holds or is turned about its long axis), so each pair's vote
 # tells on both of its shapes and the shapes' signs can be read from all of a run's votes at once. A
-# read-off over a finished run's contest records (bench/pose_gap.py), not a run option: docs/experiments.md s78.
+# run's own step under `contest_pick=vote` (eval.runner.settle_votes), and a read-off over any finished
+# `pose_contest=turns` run's contest records (bench/pose_gap.py): docs/experiments.md s78.
 TURN_SIDE_DEG = 90.0  # a contested hypothesis this close to the pose the collection gives the pair is on its side
+# `contest_pick=vote`'s rule, in its runs' key
+VOTE_RULE = (f"each contest with a half-turn about the target's long axis votes for the side (within {TURN_SIDE_DEG:g} "
+             "degrees of the collection's pose, or beyond) of its best orientation score; one sign a shape agreeing "
+             "with the most votes (200 seeded starts, single flips); each voting pair keeps the side its shapes' "
+             "signs give, at that side's best-oriented hypothesis")
 
 
 def collection_degrees(info: dict) -> dict[str, float] | None:
@@ -288,15 +294,20 @@ def vote_turns(votes: dict[tuple[str, str], int], starts: int = 200, seed: int =
     return {s: int(best[i]) for s, i in idx.items()}
 
 
-def voted_picks(infos: dict[str, dict]) -> dict[str, str]:
-    """{pair id: the hypothesis the half-turn vote keeps} over a run's contested rows (`infos`: pair id
-    "<a>__<b>" -> the row's info), for every contest that casts a vote (`turn_vote`); the others are left
-    to the run's own pick."""
+def turn_settlement(infos: dict[str, dict]) -> dict:
+    """The half-turn vote over a run's contested rows (`infos`: pair id "<a>__<b>" -> the row's info):
+    each voting pair's vote (`turn_vote`), the shapes' signs (`vote_turns`) and the hypothesis each
+    voting pair keeps; contests without a vote are left to the run's own pick."""
     cast = {pid: turn_vote(info) for pid, info in infos.items()}
     cast = {pid: v for pid, v in cast.items() if v}
     signs = vote_turns({tuple(pid.split("__")): v[2] for pid, v in cast.items()})
-    out = {}
+    kept = {}
     for pid, (near, far, _) in cast.items():
         a, b = pid.split("__")
-        out[pid] = near if signs[a] * signs[b] > 0 else far
-    return out
+        kept[pid] = near if signs[a] * signs[b] > 0 else far
+    return {"votes": {pid: v[2] for pid, v in cast.items()}, "signs": signs, "kept": kept}
+
+
+def voted_picks(infos: dict[str, dict]) -> dict[str, str]:
+    """{pair id: the hypothesis the half-turn vote keeps} for every contest that casts a vote."""
+    return turn_settlement(infos)["kept"]

@@ -16,9 +16,12 @@ import numpy as np
 from . import datasets as ds
 from . import pose_sync, store
 from .backends import parallel_backend
-from .evaluate import evaluate_pair, prepare_shape
+from .align import VOTE_PICK, contest_winner
+from .evaluate import evaluate_pair, kept_hypothesis, prepare_shape
+from .io import atomic_write_text
 from .metrics import summarise_run
 from .plan import RunOptions, RunPlan, plan_run
+from .provenance import versions
 
 __all__ = ["RunOptions", "RunPlan", "execute", "plan_run", "summarise"]
 
@@ -37,7 +40,44 @@ def execute(plan: RunPlan, **changes) -> dict:
             if plan.cfg.get("align") == "auto" and plan.cfg.get("pose_sync") == "on":
                 plan.pose_sync = collection_sync(plan, options)
             _run_pairs(plan, todo, options)
+    if plan.cfg.get("contest_pick") == VOTE_PICK:
+        if todo and not {p.id for p in todo} <= store.finished_pairs(plan.rdir, retry_failed=False):
+            print(f"{plan.entry['name']}: the half-turn vote waits for every pair of the run to finish; "
+                  "until then the contested rows keep their orientation pick", file=sys.stderr)
+        else:
+            settle_votes(plan, options)
     return summarise(plan)
+
+
+def settle_votes(plan: RunPlan, options: RunOptions) -> dict:
+    """`contest_pick=vote`: the half-turn contests of every finished row in the run's folder settled by
+    one vote over all of them (eval.pose_sync.turn_settlement), each row rewritten (arrays, then row)
+    with the hypothesis it keeps and the vote's record; stored as `turn_vote.json`. Run again whenever
+    the run's pairs have finished: the rows then follow the vote over the folder's pairs as they are."""
+    rows = {r["pair_id"]: r for r in store.read_run(plan.rdir, plan.spec).ok if r["info"].get("align_contest_fits")}
+    settled = pose_sync.turn_settlement({pid: r["info"] for pid, r in rows.items()})
+    changed = {}
+    for pid, row in rows.items():
+        info = row["info"]
+        own = contest_winner(VOTE_PICK, info["align_contest_objectives"], info["align_contest_diagnostics"])
+        kept = settled["kept"].get(pid, own)
+        a, b = pid.split("__")
+        vote = {"vote": settled["votes"].get(pid), "signs": [settled["signs"].get(a), settled["signs"].get(b)],
+                "votes": len(settled["votes"]), "own_pick": own, "kept": kept}
+        if kept != own:
+            changed[pid] = [own, kept]
+        if info.get("align_vote") == vote and info["align_choice"] == kept:
+            continue
+        arrays = store.load_arrays(plan.rdir, pid) if kept != info["align_choice"] else {}
+        new_row, new_arrays = kept_hypothesis(row, arrays, kept, vote)
+        store.write_pair(plan.rdir, new_row, new_arrays)
+    out = {"rule": plan.spec["vote_rule"], "rows": len(rows), "votes": settled["votes"], "signs": settled["signs"],
+           "changed": changed, "commit": versions().get("snk-bench-commit")}
+    atomic_write_text(plan.rdir / "turn_vote.json", json.dumps(out, indent=1, sort_keys=True))
+    if options.progress:
+        print(f"{plan.entry['name']}: half-turn vote over {len(settled['votes'])} of {len(rows)} contests, "
+              f"{len(settled['signs'])} shapes: {len(changed)} contests changed side", file=sys.stderr)
+    return out
 
 
 def collection_sync(plan: RunPlan, options: RunOptions) -> dict:

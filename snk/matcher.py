@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from baselines.descriptors import hks, wks
 from baselines.fmaps import fm_to_p2p, p2p_to_fm, zoomout, zoomout_samples
-from eval.align import DEFAULT_POSE_CONTEST
+from eval.align import DEFAULT_POSE_CONTEST, POSE_OPTIONS
 from eval.matchers import register
 from eval.shapes import Shape, decimate
 
@@ -182,12 +182,13 @@ RESTART_OPTIONS = ("restarts", "restart_pick", "restart_above")
 
 def earlier_first_try(earlier: dict | None, cfg: dict, c1, shape1, shape2) -> dict | None:
     """The first restart (seed `seed`) read from an earlier run's row of this pair (`run --reuse`)
-    where that run fitted once under every other option the same: the fit this one would redo. Its
+    where that run fitted once under every other option the same (those that only choose the pose aside:
+    the harness offers a row only to the fit from its pose): the fit this one would redo. Its
     seconds count at their recorded cost (`reused_s`), and so do the eigenpairs its output used (read
     from the cache, as a fresh output's are); its X3 goes back to the copies' frame."""
     if not earlier or int(earlier["config"].get("restarts", 1)) != 1:
         return None
-    others = lambda c: {k: v for k, v in c.items() if k not in RESTART_OPTIONS}  # noqa: E731
+    others = lambda c: {k: v for k, v in c.items() if k not in RESTART_OPTIONS + POSE_OPTIONS}  # noqa: E731
     if others(earlier["config"]) != others(cfg) or earlier.get("X3") is None or earlier.get("C12") is None:
         return None
     for shape in (shape1, shape2):  # the row's preprocessing seconds include them (eval.evaluate.score_pair)
@@ -230,6 +231,19 @@ def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict
     return copies, fit, tries[kept]["p2p_21"], tries[kept]["X3"]
 
 
+def one_fit_reused(shape1, shape2, cfg: dict, ctx=None) -> tuple | None:
+    """A one-fit run's fit read from an earlier run's row (earlier_first_try), as match_snk unpacks it;
+    None where there is none to read."""
+    if getattr(ctx, "earlier", None) is None or int(cfg.get("restarts", 1)) != 1:
+        return None
+    copies = prepared_copies(shape1, shape2, cfg)
+    done = earlier_first_try(ctx.earlier, cfg, copies["c1"], shape1, shape2)
+    if done is None:
+        return None
+    fit = {**done["fit"], "info": {**done["fit"]["info"], "reused_s": done["reused_s"], "restart_reused": done["reused"]}}
+    return copies["c1"], copies["c2"], fit, copies["geometry_s"], done["p2p_21"], done["X3"], done["output_s"]
+
+
 def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
     pick = cfg.get("restart_pick", "objective")
     if pick not in RESTART_PICKS:
@@ -240,6 +254,8 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
         copies, fit, p2p_21, X3 = distortion_restarts(shape1, shape2, cfg, ctx)
         c1, c2, geometry_s = copies["c1"], copies["c2"], copies["geometry_s"]
         output_s = fit["info"].pop("output_all_s")
+    elif (done := one_fit_reused(shape1, shape2, cfg, ctx)) is not None:
+        c1, c2, fit, geometry_s, p2p_21, X3, output_s = done
     else:
         res = fit_copies(shape1, shape2, cfg, ctx=ctx)
         c1, c2, fit, geometry_s = res["c1"], res["c2"], res["fit"], res["geometry_s"]

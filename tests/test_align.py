@@ -197,7 +197,7 @@ def _contest_checks(calls):
     plan = SimpleNamespace(method="test-contest-nn", cfg={"tag": "with-objective"})
     out, record, passed_over = match_with_contest(plan, s1u, s2, s1u, s2, info, MatchContext())
     assert record["align_choice"] == "fit" and calls == ["with-objective", "with-objective"]
-    assert list(passed_over) == ["none"] and len(passed_over["none"]) == len(verts)
+    assert list(passed_over) == ["none"] and len(passed_over["none"]["p2p_21"]) == len(verts)
     objectives = record["align_contest_objectives"]
     assert objectives["fit"] < 1e-9 and objectives["none"] > 0.02  # measured 0.043 on the unit-area blob
     assert {k: v[-1] for k, v in record["align_contest_curves"].items()} == objectives  # each hypothesis's own curve
@@ -344,3 +344,21 @@ def test_pose_contest_criteria_read_off_recorded_fits(bench_script):
     assert pc.picked_errors(contests, "agreement (mean)") is None
     assert pc.picked_errors(contests, "orientation") == [50.0, 2.5]
     assert pc.picked_errors(contests, "rigid score") == [2.0, 20.0]  # it reads the score, which every fit has
+
+
+def test_an_earlier_output_is_offered_only_to_the_fit_from_its_own_pose():
+    """`run --reuse` in a contest: the earlier row's output goes to the hypothesis it was fitted from
+    (its choice and rotation, in the same target frame), and to no other."""
+    from eval.evaluate import hypothesis_pose, offered
+    from eval.matchers import MatchContext
+
+    turn = np.diag([1.0, -1.0, -1.0]).tolist()
+    info = {"align_choice": "fit", "align_rotation": np.eye(3).tolist(), "align_target_rotation": turn,
+            "align_candidates": {"fit": {"rotation": np.eye(3).tolist()}, "fit-turn0": {"rotation": turn}}}
+    earlier_turned = {"pose": {"align_choice": "fit-turn0", "align_rotation": turn, "align_target_rotation": turn}}
+    ctx = MatchContext(earlier=earlier_turned)
+    assert offered(ctx, info, "fit-turn0").earlier is earlier_turned
+    assert offered(ctx, info, "fit").earlier is None
+    assert offered(ctx, {**info, "align_target_rotation": np.eye(3).tolist()}, "fit-turn0").earlier is None
+    assert hypothesis_pose(info, "fit") == {k: info[k] for k in ("align_choice", "align_rotation", "align_target_rotation")}
+    assert offered(MatchContext(), info, "fit").earlier is None

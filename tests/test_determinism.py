@@ -158,3 +158,30 @@ def test_a_pair_runs_on_one_blas_thread_whatever_the_process_has(tmp_path):
     one-thread worker before every pair ran on one BLAS thread."""
     seen = _in_child(PAIR_THREADS_CHILD, 2, str(tmp_path / "res"), SNK_BENCH_CACHE=str(tmp_path / "cache"))
     assert seen == {"process": 2, "pair": 1}
+
+
+def test_a_contested_run_reads_each_pairs_kept_fit_from_an_earlier_run_and_refits_the_others(tmp_path):
+    """`run --reuse` with pose contests: an earlier run's row is offered only to the fit from its own
+    pose (the hypothesis it kept), whatever picks the contest (`contest_pick` only chooses a pose), and
+    every hypothesis's fit comes out as the earlier run's, map for map."""
+    from eval import store
+    from eval.runner import RunOptions, execute, plan_run
+
+    sets = {"iterations": 8, "coarse_verts": 300, "align": "auto", "align_prior": "none", "pose_contest": "turns"}
+    first = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / "first")
+    execute(first, progress=False)
+    read = plan_run("synthetic", "snk", {**sets, "contest_pick": "objective"}, pairs=2, out=tmp_path / "read",
+                    options=RunOptions(reuse=first.rdir))
+    execute(read, progress=False)
+    rows = {name: {r["pair_id"]: r for r in store.load_rows(p.rdir)} for name, p in (("first", first), ("read", read))}
+    assert len(rows["first"]) == 2 and rows["first"].keys() == rows["read"].keys()
+    for pid, row in rows["first"].items():
+        again = rows["read"][pid]["info"]
+        assert len(row["info"]["align_contest"]) >= 2
+        assert again["align_contest_errors_x100"] == row["info"]["align_contest_errors_x100"]
+        assert again["align_contest_objectives"] == row["info"]["align_contest_objectives"]
+        if again["align_choice"] == row["info"]["align_choice"]:  # the earlier run's own fit, read back
+            assert again["restart_reused"]["run"] == first.rdir.name and again["reused_s"] > 0
+            assert np.array_equal(store.load_arrays(read.rdir, pid)["p2p_21"], store.load_arrays(first.rdir, pid)["p2p_21"])
+        else:  # kept a hypothesis the earlier run passed over: refitted, not read
+            assert "restart_reused" not in again

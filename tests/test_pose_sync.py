@@ -425,3 +425,55 @@ def test_the_contest_readoff_gives_the_half_turn_votes_mean(bench_script):
     alone = bench_script("pose_gap").contest_readoff(rows, {"a__b"})
     assert alone["orientation"]["mean"] == pytest.approx(50.0) and alone["half-turn vote"]["mean"] == pytest.approx(2.0)
     assert alone["half-turn vote"]["contests"] == 1
+
+
+def _nn_with_objective(shape1, shape2, cfg):
+    """A matcher that maps each source vertex to the nearest target vertex in the pose it is given."""
+    from scipy.spatial import cKDTree
+
+    dist, p2p_21 = cKDTree(shape1.verts_unit).query(shape2.verts_unit)
+    return {"p2p_21": p2p_21, "info": {"objective": float(dist.mean())}}
+
+
+def test_a_vote_run_settles_its_half_turn_contests_and_rewrites_the_rows_it_changes(tmp_path):
+    """`contest_pick=vote` on the synthetic set with a nearest-neighbour matcher: on two of its 15 pairs
+    the orientation score keeps the half-turn (error near 45 against 3-10 for the other side); the run's
+    vote over all 15 keeps the collection's side there. Each row is then the row the pair would have
+    stored had it picked that hypothesis itself (its map, errors, summary and diagnostics), the run's
+    other rows are the orientation run's, and settling again changes nothing."""
+    from eval import store
+    from eval.matchers import MATCHERS, register
+    from eval.runner import execute, plan_run
+
+    register("test-vote-nn", {"align": "auto"}, "a test matcher")(_nn_with_objective)
+    sets = {"align_prior": "none", "pose_contest": "turns"}
+    try:
+        plans = {pick: plan_run("synthetic", "test-vote-nn", {**sets, "contest_pick": pick}, out=tmp_path / pick)
+                 for pick in ("orientation", "vote")}
+        summaries = {pick: execute(plan, progress=False) for pick, plan in plans.items()}
+        rows = {pick: {r["pair_id"]: r for r in store.load_rows(plan.rdir)} for pick, plan in plans.items()}
+        files = {p.name: p.read_bytes() for p in (plans["vote"].rdir / "pairs").iterdir()}
+        execute(plans["vote"], progress=False)  # settled already: nothing is rewritten
+        assert {p.name: p.read_bytes() for p in (plans["vote"].rdir / "pairs").iterdir()} == files
+        with pytest.raises(ValueError, match="contest_pick=vote needs"):
+            plan_run("synthetic", "test-vote-nn", {"align_prior": "none", "contest_pick": "vote"}, out=tmp_path)
+    finally:
+        MATCHERS.pop("test-vote-nn")
+    settled = json.loads((plans["vote"].rdir / "turn_vote.json").read_text())
+    assert len(rows["vote"]) == 15 and len(settled["votes"]) == 15
+    assert settled["changed"] == {pid: ["fit-turn0", "fit"] for pid in ("blob_00__blob_04", "blob_03__blob_05")}
+    for pid, row in rows["vote"].items():
+        info, before = row["info"], rows["orientation"][pid]
+        assert info["align_vote"]["kept"] == info["align_choice"] == "fit"
+        assert before["info"]["align_choice"] == ("fit-turn0" if pid in settled["changed"] else "fit")
+        assert info["align_contest_errors_x100"] == pytest.approx(before["info"]["align_contest_errors_x100"], rel=1e-12)
+        assert row["mean_error_x100"] == pytest.approx(info["align_contest_errors_x100"]["fit"], rel=1e-12)
+        assert row["diagnostics"] == info["align_contest_diagnostics"]["fit"]
+        assert info["objective"] == info["align_contest_objectives"]["fit"]
+        arrays = store.load_arrays(plans["vote"].rdir, pid)
+        assert np.array_equal(arrays["p2p_21"], arrays["p2p_21@fit"])
+        assert 100 * arrays["errors"].mean() == pytest.approx(row["mean_error_x100"], rel=1e-5)
+        if pid not in settled["changed"]:
+            assert row["mean_error_x100"] == before["mean_error_x100"]
+    # the two turned maps cost the orientation run about 5 points of its mean (measured 9.6 against 4.7)
+    assert summaries["vote"]["mean_error_x100"] < summaries["orientation"]["mean_error_x100"] - 3.0
