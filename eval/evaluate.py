@@ -181,7 +181,8 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
     row = {"pair_id": pair.id, "pair": [pair.a, pair.b], "shape1": pair.shape1, "shape2": pair.shape2,
            "dataset": plan.entry["name"], "rebuilt": bool(plan.entry.get("rebuilt")), "method": plan.method,
            "config": plan.cfg, "config_hash": store.run_key(plan.spec), "align": plan.cfg.get("align", "n/a"),
-           "geodesic": plan.geodesic, "seed": plan.cfg.get("seed", 0), "versions": versions(),
+           "geodesic": plan.geodesic, "seed": plan.cfg.get("seed", 0),
+           "versions": {**versions(), "snk-bench-commit": plan.commit},
            "host": platform.node(), "pid": os.getpid(), "started": time.time()}
     arrays = {}
     try:

@@ -17,6 +17,7 @@ from .matchers import plugin_entries, resolve_config
 from .pose_sync import (DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
                         NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES,
                         SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
+from .provenance import this_commit
 
 # What `align=auto` sets where a configuration leaves an option out: today's defaults, and what runs
 # stored before each option ran with (for their labels). Which options apply depends on the others.
@@ -68,6 +69,9 @@ class RunPlan:
     options: RunOptions = field(default_factory=RunOptions)
     plugins: list = field(default_factory=plugin_entries)  # loaded in every worker, which may predate the variable
     pose_sync: dict | None = None  # the split's pose synchronisation (eval.runner.collection_sync), once computed
+    # the checkout's commit when the run was planned, which every row records: the code the run loaded,
+    # not whatever the working tree holds when a later pair is written
+    commit: str | None = field(default_factory=this_commit)
 
 
 def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | None = None,

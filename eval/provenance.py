@@ -33,7 +33,7 @@ def code_revision(root: Path = CHECKOUT) -> str | None:
 
 
 @functools.cache
-def _this_revision() -> str | None:
+def this_commit() -> str | None:
     return code_revision()  # once per process: every row of a worker comes from the same code
 
 
@@ -54,7 +54,7 @@ def processor() -> str:
 def versions() -> dict:
     """Python, this checkout's commit, the package versions and the processor (with the vector
     instruction set torch's CPU kernels use, where torch is loaded), for one row."""
-    out = {"python": platform.python_version(), "snk-bench-commit": _this_revision(), "cpu": processor()}
+    out = {"python": platform.python_version(), "snk-bench-commit": this_commit(), "cpu": processor()}
     if "torch" in sys.modules:  # a torch-free method does not load it only to say so
         out["torch-cpu-capability"] = sys.modules["torch"].backends.cpu.get_cpu_capability()
     for pkg in PACKAGES:

@@ -21,7 +21,7 @@ from .evaluate import evaluate_pair, kept_hypothesis, prepare_shape
 from .io import atomic_write_text
 from .metrics import summarise_run
 from .plan import RunOptions, RunPlan, plan_run
-from .provenance import versions
+from .provenance import this_commit
 
 __all__ = ["RunOptions", "RunPlan", "execute", "plan_run", "summarise"]
 
@@ -72,7 +72,7 @@ def settle_votes(plan: RunPlan, options: RunOptions) -> dict:
         new_row, new_arrays = kept_hypothesis(row, arrays, kept, vote)
         store.write_pair(plan.rdir, new_row, new_arrays)
     out = {"rule": plan.spec["vote_rule"], "rows": len(rows), "votes": settled["votes"], "signs": settled["signs"],
-           "changed": changed, "commit": versions().get("snk-bench-commit")}
+           "changed": changed, "commit": this_commit()}
     atomic_write_text(plan.rdir / "turn_vote.json", json.dumps(out, indent=1, sort_keys=True))
     if options.progress:
         print(f"{plan.entry['name']}: half-turn vote over {len(settled['votes'])} of {len(rows)} contests, "

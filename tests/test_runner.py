@@ -30,6 +30,17 @@ def test_rows_carry_what_reproduces_them(tmp_path):
     assert abs(100 * arrays["errors"].mean() - row["mean_error_x100"]) < 1e-3
 
 
+def test_rows_record_the_commit_their_run_was_planned_with(tmp_path):
+    """A run's rows name the code it started with, even where the working tree moves on meanwhile."""
+    from eval.provenance import this_commit
+
+    plan = plan_run("synthetic", "nn-xyz", pairs=2, out=tmp_path)
+    assert plan.commit == this_commit()
+    plan.commit = "0123abcd (as planned)"
+    execute(plan, progress=False)
+    assert {r["versions"]["snk-bench-commit"] for r in store.load_rows(plan.rdir)} == {plan.commit}
+
+
 def test_rerun_skips_finished_pairs(tmp_path):
     plan = plan_run("synthetic", "nn-xyz", pairs=4, out=tmp_path)
     first = execute(plan, progress=False)
