@@ -435,7 +435,7 @@ def _nn_with_objective(shape1, shape2, cfg):
     return {"p2p_21": p2p_21, "info": {"objective": float(dist.mean())}}
 
 
-def test_a_vote_run_settles_its_half_turn_contests_and_rewrites_the_rows_it_changes(tmp_path):
+def test_a_vote_run_settles_its_half_turn_contests_and_rewrites_the_rows_it_changes(tmp_path, bench_script):
     """`contest_pick=vote` on the synthetic set with a nearest-neighbour matcher: on two of its 15 pairs
     the orientation score keeps the half-turn (error near 45 against 3-10 for the other side); the run's
     vote over all 15 keeps the collection's side there. Each row is then the row the pair would have
@@ -477,3 +477,14 @@ def test_a_vote_run_settles_its_half_turn_contests_and_rewrites_the_rows_it_chan
             assert row["mean_error_x100"] == before["mean_error_x100"]
     # the two turned maps cost the orientation run about 5 points of its mean (measured 9.6 against 4.7)
     assert summaries["vote"]["mean_error_x100"] < summaries["orientation"]["mean_error_x100"] - 3.0
+    # shipped, the rows keep the vote's record, and the read-off of the orientation run's shipped rows
+    # gives the vote run's mean of pair means
+    from eval.export import export_runs
+
+    export_runs(store.read_runs(tmp_path / "vote"), tmp_path / "shipped", {})
+    back = {r["pair_id"]: r["info"] for r in store.read_runs(tmp_path / "shipped")[0].ok}
+    assert all(back[pid]["align_vote"] == row["info"]["align_vote"] for pid, row in rows["vote"].items())
+    export_runs(store.read_runs(tmp_path / "orientation"), tmp_path / "shipped-orientation", {})
+    readoff = bench_script("pose_gap").contest_readoff(store.read_runs(tmp_path / "shipped-orientation")[0].ok)
+    mean_of_means = np.mean([r["mean_error_x100"] for r in rows["vote"].values()])
+    assert readoff["half-turn vote"]["mean"] == pytest.approx(mean_of_means, rel=1e-5)
