@@ -22,7 +22,7 @@ from .limits import PairLimitExceeded, PeakRSS
 from .matchers import MatchContext, load_plugins, run_matcher, warm_up
 from .metrics import pair_errors, pair_summary
 from .plan import RunOptions, RunPlan
-from .pose_sync import SYNC_POSE_BEFORE
+from .pose_sync import SYNC_POSE_BEFORE, collection_degrees
 from .provenance import versions
 
 
@@ -98,6 +98,9 @@ def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict,
     diagnostics = {name: map_diagnostics(o["p2p_21"], s1, s2) for name, o in outs.items()}
     win = contest_winner(plan.cfg.get("contest_pick", CONTEST_PICK_BEFORE), objectives, diagnostics)
     record = with_choice(align_info, win, objectives, diagnostics)
+    degrees = collection_degrees(record)  # each hypothesis's side of the collection's pose, for the half-turn vote
+    if degrees:
+        record["align_contest_collection_deg"] = degrees
     # each hypothesis's loss curve: whether a shorter contest would have picked the same pose
     curves = {name: o["info"]["loss_curve"]["total"] for name, o in outs.items() if "loss_curve" in o["info"]}
     if curves:

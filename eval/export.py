@@ -56,7 +56,8 @@ def library_versions(text) -> dict:
 
 
 # What a pose contest stored per hypothesis, shipped so that another `contest_pick` reads off shipped rows.
-# With each hypothesis's degrees from the pose the collection gives the pair, for the half-turn vote.
+# With each hypothesis's degrees from the pose the collection gives the pair (stored by the run from
+# the code of the vote on; computed here from older rows' candidates), for the half-turn vote.
 CONTEST_FIELDS = ("align_contest", "align_contest_objectives", "align_contest_diagnostics", "align_contest_errors_x100",
                   "align_contest_collection_deg", "align_vote")
 

@@ -465,6 +465,7 @@ def test_a_vote_run_settles_its_half_turn_contests_and_rewrites_the_rows_it_chan
     for pid, row in rows["vote"].items():
         info, before = row["info"], rows["orientation"][pid]
         assert info["align_vote"]["kept"] == info["align_choice"] == "fit"
+        assert info["align_contest_collection_deg"]["fit"] < 90 < info["align_contest_collection_deg"]["fit-turn0"]
         assert before["info"]["align_choice"] == ("fit-turn0" if pid in settled["changed"] else "fit")
         assert info["align_contest_errors_x100"] == pytest.approx(before["info"]["align_contest_errors_x100"], rel=1e-12)
         assert row["mean_error_x100"] == pytest.approx(info["align_contest_errors_x100"]["fit"], rel=1e-12)
