@@ -239,10 +239,10 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
             info["align_contest_errors_x100"] = {info["align_choice"]: row["mean_error_x100"],
                                                  **{name: o[1]["mean_error_x100"] for name, o in others.items()}}
             if plan.cfg.get("contest_pick") == VOTE_PICK:  # every hypothesis's fit, for the run's vote to keep
-                outs = {info["align_choice"]: (out, (arrays, summary)), **{n: (passed_over[n], others[n]) for n in others}}
-                info["align_contest_fits"] = {n: o.get("info", {}) for n, (o, _) in outs.items()}
-                info["align_contest_summaries"] = {n: a[1] for n, (_, a) in outs.items()}
-                arrays = {**arrays, **{f"{k}@{n}": v for n, (_, a) in outs.items() for k, v in a[0].items()}}
+                fits = {info["align_choice"]: (out, arrays, summary), **{n: (passed_over[n], *others[n]) for n in others}}
+                info["align_contest_fits"] = {n: o.get("info", {}) for n, (o, _, _) in fits.items()}
+                info["align_contest_summaries"] = {n: summ for n, (_, _, summ) in fits.items()}
+                arrays = {**arrays, **{f"{k}@{n}": v for n, (_, arr, _) in fits.items() for k, v in arr.items()}}
         row.update({"status": "ok", "error": None, "n1": s1.n, "n2": s2.n,
                     "timings": {"load_s": load_s, "preprocess_s": spectral_s + extra_pre,
                                 "match_s": match_wall - extra_pre, "total_s": spectral_s + match_wall,

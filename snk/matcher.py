@@ -153,13 +153,14 @@ def fit_seed(copies: dict, cfg: dict, r: int, snapshots: tuple[int, ...] = (), c
                     progress=None if ctx is None else not ctx.quiet, snapshots=snapshots)
 
 
-def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = (), ctx=None) -> dict:
-    """The SNK fit on the (decimated) copies: {"c1", "c2", "fit", "geometry_s"}.
+def fit_copies(shape1, shape2, cfg: dict, snapshots: tuple[int, ...] = (), ctx=None, copies: dict | None = None) -> dict:
+    """The SNK fit on the (decimated) copies, made here unless given (`prepared_copies`):
+    {"c1", "c2", "fit", "geometry_s"}.
 
     With `restarts` = N > 1 the fit runs N times, with seeds seed, seed + 1, ..., and the one with the
     lowest loss of its own (no ground truth) is kept; the losses of all of them are recorded.
     """
-    copies = prepared_copies(shape1, shape2, cfg)
+    copies = copies or prepared_copies(shape1, shape2, cfg)
     fits = [fit_seed(copies, cfg, r, snapshots, ctx) for r in range(max(1, int(cfg.get("restarts", 1))))]
     best = min(range(len(fits)), key=lambda i: fits[i]["info"]["best_loss"])
     fit = fits[best]
@@ -231,17 +232,18 @@ def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict
     return copies, fit, tries[kept]["p2p_21"], tries[kept]["X3"]
 
 
-def one_fit_reused(shape1, shape2, cfg: dict, ctx=None) -> tuple | None:
-    """A one-fit run's fit read from an earlier run's row (earlier_first_try), as match_snk unpacks it;
-    None where there is none to read."""
-    if getattr(ctx, "earlier", None) is None or int(cfg.get("restarts", 1)) != 1:
-        return None
-    copies = prepared_copies(shape1, shape2, cfg)
-    done = earlier_first_try(ctx.earlier, cfg, copies["c1"], shape1, shape2)
-    if done is None:
-        return None
-    fit = {**done["fit"], "info": {**done["fit"]["info"], "reused_s": done["reused_s"], "restart_reused": done["reused"]}}
-    return copies["c1"], copies["c2"], fit, copies["geometry_s"], done["p2p_21"], done["X3"], done["output_s"]
+def loss_kept_fit(shape1, shape2, copies: dict, cfg: dict, ctx=None) -> tuple[dict, np.ndarray, np.ndarray, float]:
+    """(fit, p2p_21, X3, output seconds) of `restart_pick=objective`: a one-fit run's fit read from an
+    earlier run's row where there is one to read (earlier_first_try), else fitted on the copies."""
+    if getattr(ctx, "earlier", None) is not None and int(cfg.get("restarts", 1)) == 1:
+        done = earlier_first_try(ctx.earlier, cfg, copies["c1"], shape1, shape2)
+        if done is not None:
+            info = {**done["fit"]["info"], "reused_s": done["reused_s"], "restart_reused": done["reused"]}
+            return {**done["fit"], "info": info}, done["p2p_21"], done["X3"], done["output_s"]
+    fit = fit_copies(shape1, shape2, cfg, ctx=ctx, copies=copies)["fit"]
+    t1 = time.perf_counter()
+    p2p_21, X3 = output_map(shape1, shape2, copies["c1"], copies["c2"], fit["X3"], fit["C12"], cfg)
+    return fit, p2p_21, X3, time.perf_counter() - t1
 
 
 def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
@@ -252,16 +254,11 @@ def match_snk(shape1, shape2, cfg: dict, ctx=None) -> dict:
         raise ValueError("restart_above is a bar on the maps' distortion: it needs restart_pick=distortion")
     if pick == "distortion":
         copies, fit, p2p_21, X3 = distortion_restarts(shape1, shape2, cfg, ctx)
-        c1, c2, geometry_s = copies["c1"], copies["c2"], copies["geometry_s"]
         output_s = fit["info"].pop("output_all_s")
-    elif (done := one_fit_reused(shape1, shape2, cfg, ctx)) is not None:
-        c1, c2, fit, geometry_s, p2p_21, X3, output_s = done
     else:
-        res = fit_copies(shape1, shape2, cfg, ctx=ctx)
-        c1, c2, fit, geometry_s = res["c1"], res["c2"], res["fit"], res["geometry_s"]
-        t1 = time.perf_counter()
-        p2p_21, X3 = output_map(shape1, shape2, c1, c2, fit["X3"], fit["C12"], cfg)
-        output_s = time.perf_counter() - t1
+        copies = prepared_copies(shape1, shape2, cfg)
+        fit, p2p_21, X3, output_s = loss_kept_fit(shape1, shape2, copies, cfg, ctx)
+    c1, c2, geometry_s = copies["c1"], copies["c2"], copies["geometry_s"]
     info = dict(fit["info"])
     info.update({"preprocess_s": geometry_s + info["setup_s"], "output_s": output_s,
                  "fit_vertices": [c1.n, c2.n], "objective": info["best_loss"]})  # what a pose contest compares
