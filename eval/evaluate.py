@@ -76,22 +76,22 @@ def seed_everything(seed: int) -> None:
 
 
 def match_with_contest(plan: RunPlan, s1, s2, s1_in, s2_in, align_info: dict,
-                       ctx: MatchContext) -> tuple[dict, dict, dict]:
+                       ctx: MatchContext, earlier: list[dict] = ()) -> tuple[dict, dict, dict]:
     """The matcher's output, the alignment record, and the outputs from the hypotheses a contest did not
     keep (empty without one). Where the alignment left a contest between pose hypotheses
     (`align_contest`) and the matcher reports an objective of its own (`info.objective`, lower is
     better; SNK's loss), the matcher also runs from the other hypotheses, each with its own scratch
     folder, and `contest_pick` decides: the map with the highest orientation score, the lowest
-    distortion, or the lowest objective. No ground truth is involved. An earlier run's output
-    (`ctx.earlier`) is offered to the one fit whose pose it came from."""
-    out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, offered(ctx, align_info, align_info.get("align_choice")))
+    distortion, or the lowest objective. No ground truth is involved. Each of an earlier run's outputs
+    (`earlier`, earlier_outputs) is offered to the one fit whose pose it came from."""
+    out = run_matcher(plan.method, s1_in, s2_in, plan.cfg, offered(ctx, earlier, align_info, align_info.get("align_choice")))
     contest = align_info.get("align_contest") or []
     if len(contest) < 2 or "objective" not in out.get("info", {}):
         return out, align_info, {}
     outs = {align_info["align_choice"]: out}
     for name in contest:
         if name not in outs:
-            sub = dataclasses.replace(offered(ctx, align_info, name),
+            sub = dataclasses.replace(offered(ctx, earlier, align_info, name),
                                       scratch=None if ctx.scratch is None else ctx.scratch / f"pose-{name}")
             outs[name] = run_matcher(plan.method, *pose_shapes(s1, s2, align_info, name), plan.cfg, sub)
     objectives = {name: float(o["info"]["objective"]) for name, o in outs.items()}
@@ -120,12 +120,10 @@ def hypothesis_pose(align_info: dict, name: str | None) -> dict:
     return pose
 
 
-def offered(ctx: MatchContext, align_info: dict, name: str | None) -> MatchContext:
-    """The context of the fit from hypothesis `name`: the earlier output only where it came from that pose."""
-    earlier = ctx.earlier
-    if earlier is None or earlier["pose"] == hypothesis_pose(align_info, name):
-        return ctx
-    return dataclasses.replace(ctx, earlier=None)
+def offered(ctx: MatchContext, earlier: list[dict], align_info: dict, name: str | None) -> MatchContext:
+    """The context of the fit from hypothesis `name`: the earlier output fitted from that pose, if any."""
+    pose = hypothesis_pose(align_info, name)
+    return dataclasses.replace(ctx, earlier=next((e for e in earlier if e["pose"] == pose), None))
 
 
 def same_machine(a: dict | None, b: dict | None) -> bool:
@@ -134,30 +132,39 @@ def same_machine(a: dict | None, b: dict | None) -> bool:
     return bool(a and b) and {k: v for k, v in a.items() if k not in drop} == {k: v for k, v in b.items() if k not in drop}
 
 
-def earlier_output(rdir, pair_id: str, method: str, align_info: dict) -> dict | None:
-    """This pair's output stored in the run folder `rdir` (`run --reuse`), in the frame the matcher
-    returns it in, with the pose it was fitted from (`pose`, offered only to the fit from that pose,
-    `offered`); None unless that row is finished, by the same method, on the same processor and
-    libraries. Those are the conditions under which one configuration gives the same map twice (one
-    BLAS thread a pair, each fit seeded on its own: docs/experiments.md s51)."""
+def earlier_outputs(rdir, pair_id: str, method: str, align_info: dict) -> list[dict]:
+    """This pair's outputs stored in the run folder `rdir` (`run --reuse`), in the frame the matcher
+    returns them in, each with the pose it was fitted from (`pose`, offered only to the fit from that
+    pose, `offered`): the row's kept fit and, in a `contest_pick=vote` row, every hypothesis's. Empty
+    unless that row is finished, by the same method, on the same processor and libraries. Those are the
+    conditions under which one configuration gives the same map twice (one BLAS thread a pair, each fit
+    seeded on its own: docs/experiments.md s51)."""
     row = store.read_row(store.row_path(rdir, pair_id))
     if not row or row.get("status") != "ok" or row.get("method") != method:
-        return None
+        return []
     info = row.get("info", {})
     if not same_machine(row.get("versions"), versions()):
-        return None
+        return []
     try:
         arrays = store.load_arrays(rdir, pair_id)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile):  # unreadable: the pair is fitted afresh
-        return None
-    if "p2p_21" not in arrays:
-        return None
-    X3 = arrays.get("X3")
-    if X3 is not None and "align_target_rotation" in align_info:  # undo the row's turn to the target's frame
-        X3 = X3 @ np.asarray(align_info["align_target_rotation"])
-    return {"run": row.get("config_hash"), "commit": row["versions"].get("snk-bench-commit"), "config": row["config"],
-            "info": {k: v for k, v in info.items() if not k.startswith("align")}, "p2p_21": arrays["p2p_21"],
-            "C12": arrays.get("C12"), "X3": X3, "pose": {k: info.get(k) for k in POSE_KEYS}}
+        return []
+
+    def output(fit_info: dict, arr: dict, pose: dict) -> dict:
+        X3 = arr.get("X3")
+        if X3 is not None and "align_target_rotation" in align_info:  # undo the row's turn to the target's frame
+            X3 = X3 @ np.asarray(align_info["align_target_rotation"])
+        return {"run": row.get("config_hash"), "commit": row["versions"].get("snk-bench-commit"), "config": row["config"],
+                "info": {k: v for k, v in fit_info.items() if not k.startswith("align")}, "p2p_21": arr["p2p_21"],
+                "C12": arr.get("C12"), "X3": X3, "pose": pose}
+
+    outs = [output(info, arrays, {k: info.get(k) for k in POSE_KEYS})] if "p2p_21" in arrays else []
+    for name, fit_info in info.get("align_contest_fits", {}).items():
+        suffix = f"@{name}"
+        arr = {k[:-len(suffix)]: v for k, v in arrays.items() if k.endswith(suffix)}
+        if "p2p_21" in arr:
+            outs.append(output(fit_info, arr, hypothesis_pose(info, name)))
+    return outs
 
 
 def output_arrays(out: dict, errors, with_sym: bool, align_info: dict) -> tuple[dict, dict]:
@@ -212,9 +219,8 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
                                                         plan.cfg.get("pose_sync_pose", SYNC_POSE_BEFORE))
                 # eigenpairs the alignment computed count as preprocessing (below), not twice
                 align_info["align_s"] = time.perf_counter() - t1 - spectral_now()
-            if options.reuse is not None:
-                ctx = dataclasses.replace(ctx, earlier=earlier_output(options.reuse, pair.id, plan.method, align_info))
-            out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx)
+            earlier = [] if options.reuse is None else earlier_outputs(options.reuse, pair.id, plan.method, align_info)
+            out, align_info, passed_over = match_with_contest(plan, s1, s2, s1_in, s2_in, align_info, ctx, earlier)
             match_wall = time.perf_counter() - t1
         info = {**out.get("info", {}), **align_info}
         # Spectral operators count as preprocessing at the cost they had when computed, cached or not;

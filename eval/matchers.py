@@ -37,7 +37,7 @@ class MatchContext:
     stored; None outside a run. `quiet`: no per-iteration progress output (Dask workers, SNK_BENCH_QUIET).
     `pair_id`: the pair's id as rows name it (the `imported` matcher reads its map file by it).
     `earlier`: this pair's output stored by an earlier run the user named (`run --reuse`), offered only
-    where it came from the same pose, processor and libraries (eval.evaluate.earlier_output): keys
+    where it came from the same pose, processor and libraries (eval.evaluate.earlier_outputs): keys
     "run", "commit", "config", "info" (the matcher's own), "p2p_21", "C12", "X3". A matcher may take
     it in place of work its own configuration would repeat exactly (SNK's first restart); None otherwise.
     """

@@ -37,7 +37,7 @@ class RunOptions:
     bar); default from SNK_BENCH_QUIET=1, and always on with a Dask backend. `timeout_s`, `max_mem_mb`:
     a pair past them is stored as failed (--timeout-per-pair, --max-memory). `reuse`: a run folder
     whose rows the matcher may start from where its configuration would redo their work exactly
-    (`run --reuse`, eval.evaluate.earlier_output); the rows it gives are the ones a run without it gives.
+    (`run --reuse`, eval.evaluate.earlier_outputs); the rows it gives are the ones a run without it gives.
     """
 
     jobs: int = 1

@@ -231,7 +231,8 @@ TURN_SIDE_DEG = 90.0  # a contested hypothesis this close to the pose the collec
 VOTE_RULE = (f"each contest with a half-turn about the target's long axis votes for the side (within {TURN_SIDE_DEG:g} "
              "degrees of the collection's pose, or beyond) of its best orientation score; one sign a shape agreeing "
              "with the most votes (200 seeded starts, single flips); each voting pair keeps the side its shapes' "
-             "signs give, at that side's best-oriented hypothesis")
+             "signs give, at the pose its alignment chose before the contest where that lies on the side, else at "
+             "that side's best-oriented hypothesis")
 
 
 def collection_degrees(info: dict) -> dict[str, float] | None:
@@ -294,6 +295,16 @@ def vote_turns(votes: dict[tuple[str, str], int], starts: int = 200, seed: int =
     return {s: int(best[i]) for s, i in idx.items()}
 
 
+def side_pick(info: dict, near_side: bool, best_oriented: str) -> str:
+    """The hypothesis a voting pair keeps on the side the vote gave it: the pose its alignment chose
+    before the contest (`align_contest`'s first) where that lies on the side, else the side's
+    best-oriented one. The orientation score is trusted with the side only: between two hypotheses on
+    one side (tens of degrees apart) it is near a tie, where the alignment's own choice is the better
+    guide (training pairs, docs/experiments.md s80)."""
+    first, degrees = info["align_contest"][0], collection_degrees(info)
+    return first if first in degrees and (degrees[first] < TURN_SIDE_DEG) == near_side else best_oriented
+
+
 def turn_settlement(infos: dict[str, dict]) -> dict:
     """The half-turn vote over a run's contested rows (`infos`: pair id "<a>__<b>" -> the row's info):
     each voting pair's vote (`turn_vote`), the shapes' signs (`vote_turns`) and the hypothesis each
@@ -304,7 +315,8 @@ def turn_settlement(infos: dict[str, dict]) -> dict:
     kept = {}
     for pid, (near, far, _) in cast.items():
         a, b = pid.split("__")
-        kept[pid] = near if signs[a] * signs[b] > 0 else far
+        near_side = signs[a] * signs[b] > 0
+        kept[pid] = side_pick(infos[pid], near_side, near if near_side else far)
     return {"votes": {pid: v[2] for pid, v in cast.items()}, "signs": signs, "kept": kept}
 
 

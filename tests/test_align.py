@@ -347,8 +347,8 @@ def test_pose_contest_criteria_read_off_recorded_fits(bench_script):
 
 
 def test_an_earlier_output_is_offered_only_to_the_fit_from_its_own_pose():
-    """`run --reuse` in a contest: the earlier row's output goes to the hypothesis it was fitted from
-    (its choice and rotation, in the same target frame), and to no other."""
+    """`run --reuse` in a contest: each of the earlier row's outputs goes to the hypothesis it was fitted
+    from (its choice and rotation, in the same target frame), and to no other."""
     from eval.evaluate import hypothesis_pose, offered
     from eval.matchers import MatchContext
 
@@ -356,9 +356,13 @@ def test_an_earlier_output_is_offered_only_to_the_fit_from_its_own_pose():
     info = {"align_choice": "fit", "align_rotation": np.eye(3).tolist(), "align_target_rotation": turn,
             "align_candidates": {"fit": {"rotation": np.eye(3).tolist()}, "fit-turn0": {"rotation": turn}}}
     earlier_turned = {"pose": {"align_choice": "fit-turn0", "align_rotation": turn, "align_target_rotation": turn}}
-    ctx = MatchContext(earlier=earlier_turned)
-    assert offered(ctx, info, "fit-turn0").earlier is earlier_turned
-    assert offered(ctx, info, "fit").earlier is None
-    assert offered(ctx, {**info, "align_target_rotation": np.eye(3).tolist()}, "fit-turn0").earlier is None
+    earlier_fit = {"pose": hypothesis_pose(info, "fit")}
+    ctx = MatchContext()
+    assert offered(ctx, [earlier_turned], info, "fit-turn0").earlier is earlier_turned
+    assert offered(ctx, [earlier_turned], info, "fit").earlier is None
+    assert offered(ctx, [earlier_turned], {**info, "align_target_rotation": np.eye(3).tolist()}, "fit-turn0").earlier is None
     assert hypothesis_pose(info, "fit") == {k: info[k] for k in ("align_choice", "align_rotation", "align_target_rotation")}
-    assert offered(MatchContext(), info, "fit").earlier is None
+    both = [earlier_fit, earlier_turned]  # a vote row's outputs: one a hypothesis
+    assert offered(ctx, both, info, "fit").earlier is earlier_fit
+    assert offered(ctx, both, info, "fit-turn0").earlier is earlier_turned
+    assert offered(ctx, [], info, "fit").earlier is None

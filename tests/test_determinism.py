@@ -185,3 +185,34 @@ def test_a_contested_run_reads_each_pairs_kept_fit_from_an_earlier_run_and_refit
             assert np.array_equal(store.load_arrays(read.rdir, pid)["p2p_21"], store.load_arrays(first.rdir, pid)["p2p_21"])
         else:  # kept a hypothesis the earlier run passed over: refitted, not read
             assert "restart_reused" not in again
+
+
+def test_a_vote_run_reads_every_hypothesis_of_an_earlier_vote_run_and_fits_none(tmp_path):
+    """`run --reuse` of a `contest_pick=vote` run, whose rows store every hypothesis's fit: a second vote
+    run reads each one back from the pose it came from (a new vote rule then costs no fit), and its rows
+    are the first run's, map for map (the deformed source to its float32 rounding)."""
+    from eval import store
+    from eval.runner import RunOptions, execute, plan_run
+
+    sets = {"iterations": 8, "coarse_verts": 300, "align": "auto", "align_prior": "none", "pose_contest": "turns",
+            "contest_pick": "vote"}
+    first = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / "first")
+    execute(first, progress=False)
+    read = plan_run("synthetic", "snk", sets, pairs=2, out=tmp_path / "read", options=RunOptions(reuse=first.rdir))
+    execute(read, progress=False)
+    rows = {name: {r["pair_id"]: r for r in store.load_rows(p.rdir)} for name, p in (("first", first), ("read", read))}
+    assert len(rows["first"]) == 2 and rows["first"].keys() == rows["read"].keys()
+    for pid, row in rows["first"].items():
+        again = rows["read"][pid]
+        fits = row["info"]["align_contest_fits"]
+        assert len(fits) >= 2 and again["info"]["align_contest_fits"].keys() == fits.keys()
+        for name, fit in again["info"]["align_contest_fits"].items():
+            assert fit["restart_reused"]["run"] == first.rdir.name and fit["reused_s"] > 0, name
+        assert again["info"]["align_choice"] == row["info"]["align_choice"]
+        assert again["mean_error_x100"] == row["mean_error_x100"]
+        assert again["info"]["align_contest_errors_x100"] == row["info"]["align_contest_errors_x100"]
+        a1, a2 = store.load_arrays(first.rdir, pid), store.load_arrays(read.rdir, pid)
+        assert a1.keys() == a2.keys()
+        assert [k for k in a1 if not k.startswith("X3") and not np.array_equal(a1[k], a2[k])] == []
+        # the deformed source goes back and forth through the target's frame in float32: one rounding
+        assert all(np.allclose(a1[k], a2[k], rtol=0, atol=1e-6) for k in a1 if k.startswith("X3"))

@@ -407,6 +407,28 @@ def test_the_half_turn_vote_mends_the_pairs_whose_own_scores_point_the_wrong_way
     assert len({signs[s] * sign[s] for s in names}) == 1
 
 
+def test_on_its_side_a_voting_pair_keeps_the_pose_its_alignment_chose_before_the_contest():
+    """A three-way contest (the collection's candidate first, the rule's fit, its half-turn) where the
+    rule's fit scores a little higher than the collection's candidate on the same side: the vote settles
+    the side, and on it the pair keeps the pose chosen before the contest, not the higher score. Where
+    that pose lies on the other side, the side's best-oriented hypothesis is kept."""
+    from eval.pose_sync import side_pick, turn_settlement
+
+    degrees = {"fit-trimmed": 0.0, "fit": 40.0, "fit-turn0": 176.0}
+    three = _turn_info(degrees, {"fit-trimmed": 0.921, "fit": 0.922, "fit-turn0": 0.80},
+                       {"fit-trimmed": 2.0, "fit": 11.0, "fit-turn0": 50.0})
+    assert three["align_contest"][0] == "fit-trimmed" and three["align_choice"] == "fit"
+    others = {p: _turn_info({"fit": 3.0, "fit-turn0": 177.0}, {"fit": 0.95, "fit-turn0": 0.80})
+              for p in ("a__c", "b__c")}
+    settled = turn_settlement({"a__b": three, **others})
+    assert settled["votes"]["a__b"] == 1 and settled["kept"]["a__b"] == "fit-trimmed"
+    assert settled["kept"]["a__c"] == settled["kept"]["b__c"] == "fit"
+    assert side_pick(three, True, "fit") == "fit-trimmed"
+    assert side_pick(three, False, "fit-turn0") == "fit-turn0"
+    turned_first = {**three, "align_contest": ["fit-turn0", "fit-trimmed", "fit"]}
+    assert side_pick(turned_first, True, "fit") == "fit" and side_pick(turned_first, False, "fit-turn0") == "fit-turn0"
+
+
 def test_the_contest_readoff_gives_the_half_turn_votes_mean(bench_script):
     """Four shapes, every pair's scores for the collection's side but a__b's (by 0.01): the other five
     pairs keep all four shapes' poses, so the vote keeps a__b's too, where its own score turned it."""
