@@ -4,13 +4,15 @@ contest settled by the run's own pick, by the vote over all of the pairs (eval.p
 by the better fit (ground truth) and without the contest.
 
     SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/turn_vote.py --dataset scape --split train --shapes 8 \
-        [--rotate] [--seed 7] [--jobs 1] --results RESULTS
+        [--rotate] [--seed 7] [--jobs 1] [--set KEY=VALUE ...] [--reuse RUN_FOLDER] --results RESULTS
 
 The vote needs a graph in which each shape meets several others, which a spread sample of a split's
 pairs does not give; so the run holds every pair among `--shapes` shapes spread over the split's list
 (8 shapes: 28 pairs, two or three SNK fits each, after the split's pose synchronisation). `--rotate`
 runs on a copy with every shape turned by its own seeded rotation (bench/invariance.py; regime ii, as
-SHREC'19 is stored). Rows go under RESULTS like any run's, so the script resumes.
+SHREC'19 is stored). Rows go under RESULTS like any run's, so the script resumes. `--set` runs the same
+pairs under other options (`--set pose_contest=far`: the default, to compare with; without contests it
+prints the run's mean alone); `--reuse` is `run --reuse`.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ def main() -> None:
     from pose_gap import contest_readoff, print_picks
 
     from eval import datasets as ds
-    from eval.runner import execute, plan_run
+    from eval.cli import parse_sets
+    from eval.runner import RunOptions, execute, plan_run
     from eval.store import read_run
     from protocols import get_protocol
 
@@ -48,6 +51,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--results", required=True)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--reuse", default=None, help="a run folder to read fits from (run --reuse)")
     args = ap.parse_args()
     results, entry, data_root = Path(args.results), get_protocol(args.dataset), None
     name = entry["name"]
@@ -57,13 +62,19 @@ def main() -> None:
         os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
                                                                           str(turned_root / "protocols")]))
         data_root = str(turned_root)
-    plan = plan_run(name, "snk", {"pose_contest": "turns"}, out=results, data_root=data_root, split=args.split)
+    sets = {"pose_contest": "turns", **parse_sets(args.sets)}
+    options = RunOptions(jobs=args.jobs, reuse=Path(args.reuse) if args.reuse else None)
+    plan = plan_run(name, "snk", sets, out=results, data_root=data_root, split=args.split, options=options)
     plan.pairs = clique_pairs(plan.pairs, args.shapes)
     execute(plan, jobs=args.jobs)
     chosen = {p.id for p in plan.pairs}
     rows = [r for r in read_run(plan.rdir).ok if r["pair_id"] in chosen]
     readoff = contest_readoff(rows)
     contests = next(iter(readoff.values()))["contests"]
+    if not contests:
+        print(f"{name} {args.split}, {len(rows)} pairs among {args.shapes} shapes, {sets}: mean x100 "
+              f"{sum(r['mean_error_x100'] for r in rows) / len(rows):.2f} (no contest)")
+        return
     print(f"{name} {args.split}, {len(rows)} pairs among {args.shapes} shapes ({contests} contested), mean x100:")
     print_picks(readoff)
 

@@ -227,11 +227,12 @@ def score_pair(plan: RunPlan, pair, options: RunOptions) -> dict:
         # computed in this pair, that cost lies inside the match's wall time and is taken out of it.
         spectral_s = s1.timings.get("spectral_s", 0.0) + s2.timings.get("spectral_s", 0.0)
         match_wall -= spectral_now()
-        # Work read back from the cache instead of redone (a stored wks map) counts at its recorded cost.
+        # Work read back instead of redone (a stored wks map, an earlier run's fit of any of the contest's
+        # hypotheses) counts at its recorded cost.
         align_reused = float(align_info.get("align_map", {}).get("reused_s", 0.0))
         if "align_s" in info:
             info["align_s"] += align_reused
-        match_wall += float(out.get("info", {}).get("reused_s", 0.0)) + align_reused
+        match_wall += sum(float(o.get("info", {}).get("reused_s", 0.0)) for o in (out, *passed_over.values())) + align_reused
         extra_pre = float(info.get("preprocess_s", 0.0))
         t2 = time.perf_counter()
         errors = pair_scorer(plan.entry, plan.root, pair, s1, gt, plan.geodesic)

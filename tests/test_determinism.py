@@ -208,6 +208,9 @@ def test_a_vote_run_reads_every_hypothesis_of_an_earlier_vote_run_and_fits_none(
         assert len(fits) >= 2 and again["info"]["align_contest_fits"].keys() == fits.keys()
         for name, fit in again["info"]["align_contest_fits"].items():
             assert fit["restart_reused"]["run"] == first.rdir.name and fit["reused_s"] > 0, name
+        # every hypothesis's fit counts at its recorded cost, not the kept one's alone
+        fitted = sum(f[k] for f in fits.values() for k in ("setup_s", "loop_s", "output_s") if k in f)
+        assert again["timings"]["match_s"] >= fitted > 0
         assert again["info"]["align_choice"] == row["info"]["align_choice"]
         assert again["mean_error_x100"] == row["mean_error_x100"]
         assert again["info"]["align_contest_errors_x100"] == row["info"]["align_contest_errors_x100"]
