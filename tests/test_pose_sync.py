@@ -511,3 +511,21 @@ def test_a_vote_run_settles_its_half_turn_contests_and_rewrites_the_rows_it_chan
     readoff = bench_script("pose_gap").contest_readoff(store.read_runs(tmp_path / "shipped-orientation")[0].ok)
     mean_of_means = np.mean([r["mean_error_x100"] for r in rows["vote"].values()])
     assert readoff["half-turn vote"]["mean"] == pytest.approx(mean_of_means, rel=1e-5)
+
+
+def test_the_shipped_vote_row_is_the_readoff_of_the_shipped_half_turn_contest_row(bench_script):
+    """SHREC19_r rebuilt, all 310 test pairs: the shipped `contest_pick=vote` row refitted nothing but
+    read the half-turn contest run's fits (`run --reuse`), so its mean of pair means is exactly what the
+    vote reads off that run's shipped contest records, and every contested row carries its vote."""
+    from pathlib import Path
+
+    pg = bench_script("pose_gap")
+    shipped = Path(__file__).resolve().parents[1] / "results"
+    turns, vote = (next(iter(pg.labelled_runs(shipped, "SHREC19_r_rebuilt", label).values()))
+                   for label in ("snk[pose_contest=turns]", "snk[contest_pick=vote,pose_contest=turns]"))
+    readoff = pg.contest_readoff(turns.ok)
+    assert len(vote.ok) == len(turns.ok) == 310
+    assert np.mean([r["mean_error_x100"] for r in vote.ok]) == pytest.approx(readoff["half-turn vote"]["mean"], abs=1e-9)
+    assert readoff["half-turn vote"]["mean"] < readoff["orientation"]["mean"] - 3  # 11.61 against 16.13
+    contested = [r for r in vote.ok if r["info"].get("align_contest_errors_x100")]
+    assert len(contested) == 310 and all(r["info"]["align_vote"]["kept"] == r["info"]["align_choice"] for r in contested)
