@@ -299,8 +299,8 @@ def side_pick(info: dict, near_side: bool, best_oriented: str) -> str:
     """The hypothesis a voting pair keeps on the side the vote gave it: the pose its alignment chose
     before the contest (`align_contest`'s first) where that lies on the side, else the side's
     best-oriented one. The orientation score is trusted with the side only: between two hypotheses on
-    one side (tens of degrees apart) it is near a tie, where the alignment's own choice is the better
-    guide (training pairs, docs/experiments.md s80)."""
+    one side (tens of degrees apart) it is near a tie, and on training pairs the alignment's own choice
+    was the better guide there (docs/experiments.md s80)."""
     first, degrees = info["align_contest"][0], collection_degrees(info)
     return first if first in degrees and (degrees[first] < TURN_SIDE_DEG) == near_side else best_oriented
 
