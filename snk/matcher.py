@@ -203,6 +203,11 @@ def earlier_first_try(earlier: dict | None, cfg: dict, c1, shape1, shape2) -> di
             "X3": X3, "output_s": 0.0, "reused_s": cost, "reused": {"run": earlier["run"], "commit": earlier["commit"]}}
 
 
+def reuse_record(done: dict) -> dict:
+    """What a fit read from an earlier run (earlier_first_try) records: its recorded seconds and source."""
+    return {"reused_s": done["reused_s"], "restart_reused": done["reused"]}
+
+
 def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict, np.ndarray, np.ndarray]:
     """`restart_pick=distortion`: seeds seed, seed + 1, ... (at most `restarts`), a further one only
     while every map so far has a geodesic distortion above `restart_above`; the map of lowest
@@ -228,7 +233,7 @@ def distortion_restarts(shape1, shape2, cfg: dict, ctx=None) -> tuple[dict, dict
                    "iterations_all": [t["fit"]["info"]["iterations"] for t in tries],
                    "output_all_s": sum(t["output_s"] for t in tries)}
     if "reused" in tries[0]:  # its seconds count in the row's match time (eval.evaluate.score_pair)
-        fit["info"].update({"reused_s": tries[0]["reused_s"], "restart_reused": tries[0]["reused"]})
+        fit["info"].update(reuse_record(tries[0]))
     return copies, fit, tries[kept]["p2p_21"], tries[kept]["X3"]
 
 
@@ -238,7 +243,7 @@ def loss_kept_fit(shape1, shape2, copies: dict, cfg: dict, ctx=None) -> tuple[di
     if getattr(ctx, "earlier", None) is not None and int(cfg.get("restarts", 1)) == 1:
         done = earlier_first_try(ctx.earlier, cfg, copies["c1"], shape1, shape2)
         if done is not None:
-            info = {**done["fit"]["info"], "reused_s": done["reused_s"], "restart_reused": done["reused"]}
+            info = {**done["fit"]["info"], **reuse_record(done)}
             return {**done["fit"], "info": info}, done["p2p_21"], done["X3"], done["output_s"]
     fit = fit_copies(shape1, shape2, cfg, ctx=ctx, copies=copies)["fit"]
     t1 = time.perf_counter()
