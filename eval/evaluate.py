@@ -158,13 +158,18 @@ def earlier_outputs(rdir, pair_id: str, method: str, align_info: dict) -> list[d
                 "info": {k: v for k, v in fit_info.items() if not k.startswith("align")}, "p2p_21": arr["p2p_21"],
                 "C12": arr.get("C12"), "X3": X3, "pose": pose}
 
-    outs = [output(info, arrays, {k: info.get(k) for k in POSE_KEYS})] if "p2p_21" in arrays else []
+    outs = [output(info, arrays, hypothesis_pose(info, None))] if "p2p_21" in arrays else []
     for name, fit_info in info.get("align_contest_fits", {}).items():
-        suffix = f"@{name}"
-        arr = {k[:-len(suffix)]: v for k, v in arrays.items() if k.endswith(suffix)}
+        arr = hypothesis_arrays(arrays, name)
         if "p2p_21" in arr:
             outs.append(output(fit_info, arr, hypothesis_pose(info, name)))
     return outs
+
+
+def hypothesis_arrays(arrays: dict, name: str) -> dict:
+    """The arrays a `contest_pick=vote` row stored for hypothesis `name` (`KEY@name`), under their own keys."""
+    suffix = f"@{name}"
+    return {k[:-len(suffix)]: v for k, v in arrays.items() if k.endswith(suffix)}
 
 
 def output_arrays(out: dict, errors, with_sym: bool, align_info: dict) -> tuple[dict, dict]:
@@ -274,9 +279,7 @@ def kept_hypothesis(row: dict, arrays: dict, name: str, vote: dict) -> tuple[dic
     align = {k: v for k, v in info.items() if k.startswith("align")}
     kept_info = {**info["align_contest_fits"][name], **align, "align_choice": name,
                  "align_rotation": info["align_candidates"][name]["rotation"], "align_vote": vote}
-    suffix = f"@{name}"
-    kept_arrays = {**{k: v for k, v in arrays.items() if "@" in k},
-                   **{k[:-len(suffix)]: v for k, v in arrays.items() if k.endswith(suffix)}}
+    kept_arrays = {**{k: v for k, v in arrays.items() if "@" in k}, **hypothesis_arrays(arrays, name)}
     kept_row = {**row, **info["align_contest_summaries"][name], "diagnostics": info["align_contest_diagnostics"][name],
                 "info": kept_info}
     return kept_row, kept_arrays
