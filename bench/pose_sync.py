@@ -88,17 +88,32 @@ def fitted_relative(rows: list[dict], sync: dict) -> dict:
     return {r["pair"]: fitted_pose(r["source"], r["target"], fitted) for r in rows}
 
 
+def shape_frames(rows: list[dict]) -> dict:
+    """{shape: its canonical frame} as the run's pair records hold them (eval.pose_sync.pair_record), from
+    the shapes as collected (turned by their own rotations under --rotate)."""
+    from eval import datasets as ds
+    from eval.align import canonical_frame, rotated
+    from protocols import get_protocol
+
+    entry, root, frames = get_protocol(rows[0]["dataset"]), ds.data_root(), {}
+    for name in sorted({r[k] for r in rows for k in ("source", "target")}):
+        shape = ds.load_shape(entry, root, name)
+        frames[name] = canonical_frame((rotated(shape, shape_rotation(name)) if rows[0]["rotate"] else shape).verts_unit)
+    return frames
+
+
 def summary(rows: list[dict], **rule) -> dict:
     """Degrees from the oracle of the rule's choice, the synchronised choice and the best candidate;
     `rule`: sync_override's settings (far_deg, min_agreement) where they are not the defaults."""
-    from eval.pose_sync import angle_between, sync_override, synchronise, synchronise_collection
+    from eval.pose_sync import angle_between, canonical_rotations, sync_override, synchronise, synchronise_collection
 
     sync = synchronise_collection({r["pair"]: r for r in rows})
     smooth = fitted_relative(rows, sync)
     names = sorted(sync["rotations"])
     idx = {n: i for i, n in enumerate(names)}
     A_oracle = synchronise(len(names), [(idx[r["source"]], idx[r["target"]], np.asarray(r["oracle"]), 1.0) for r in rows])
-    off = {"rule": [], "synchronised": [], "fitted": [], "oracle synchronised": [], "best candidate": []}
+    canonical = canonical_rotations({r["pair"]: r for r in rows}, shape_frames(rows))["rotations"]
+    off = {"rule": [], "synchronised": [], "fitted": [], "canonical": [], "oracle synchronised": [], "best candidate": []}
     applied = 0
     for r in rows:
         verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, **rule)
@@ -108,6 +123,7 @@ def summary(rows: list[dict], **rule) -> dict:
         off["rule"].append(angle_between(np.asarray(r["candidates"][r["choice"]]), R_oracle))
         off["synchronised"].append(angle_between(np.asarray(r["candidates"][name]), R_oracle))
         off["fitted"].append(angle_between(smooth[r["pair"]], R_oracle) if smooth[r["pair"]] is not None else np.nan)
+        off["canonical"].append(angle_between(canonical[r["source"]] @ canonical[r["target"]].T, R_oracle))
         off["oracle synchronised"].append(angle_between(A_oracle[idx[r["source"]]] @ A_oracle[idx[r["target"]]].T, R_oracle))
         off["best candidate"].append(min(angle_between(np.asarray(R), R_oracle) for R in r["candidates"].values()))
     off = {k: np.asarray(v) for k, v in off.items()}

@@ -222,7 +222,8 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     by the collection's candidate (`sync_trust`: eval.pose_sync.sync_override's `trust`), and no contest
     starts; with `sync_contest`, the collection's candidate instead contests the rule's choice (and the
     rule's own contest), and the run's `contest_pick` decides between the fits. With `sync_pose="fitted"`
-    the collection's pose is instead its fitted rotations' (eval.pose_sync.fitted_pose), recorded as the
+    the collection's pose is instead its fitted rotations' (eval.pose_sync.fitted_pose), with `canonical`
+    its shapes' turned canonical frames' (eval.pose_sync.canonical_rotations), recorded as the
     candidate `collection`: it replaces the rule's choice, or contests it where the two lie more than
     SYNC_FAR_DEG apart and `sync_contest` is set.
     """
@@ -240,10 +241,12 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
         R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[out["p2p_21"]])
         return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
                                             "align_map": dict(out.get("info", {}))}
-    if sync is not None and sync_pose == "fitted":
+    if sync is not None and sync_pose in ("fitted", "canonical"):
         from .pose_sync import fitted_pose
 
-        return fitted_alignment(shape1, shape2, prior, contest, fitted_pose(shape2.name, shape1.name, sync), sync_contest)
+        key = f"{sync_pose}_rotations"
+        return fitted_alignment(shape1, shape2, prior, contest, fitted_pose(shape2.name, shape1.name, sync, key),
+                                sync_contest, sync_pose)
     info = auto_hypotheses(shape1, shape2, prior, contest)
     if sync is not None:
         from .pose_sync import DEFAULT_SYNC_TRUST, sync_override
@@ -263,7 +266,7 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
 
 
 def fitted_alignment(shape1, shape2, prior: str, contest: str, fitted: np.ndarray | None,
-                     sync_contest: bool) -> tuple[object, object, dict]:
+                     sync_contest: bool, pose: str = "fitted") -> tuple[object, object, dict]:
     """`align_source` under the collection's fitted rotations: the pair's hypotheses with the collection's
     rotation as `collection`, which replaces the rule's choice, or contests it (and the rule's own
     contest) where they lie more than SYNC_FAR_DEG apart and `sync_contest` is set. Without a fitted
@@ -278,7 +281,7 @@ def fitted_alignment(shape1, shape2, prior: str, contest: str, fitted: np.ndarra
         contested = bool(sync_contest and between > SYNC_FAR_DEG)
         rivals = [name, rule, *info["align_contest"]] if contested else []
         info.update({"align_choice": name, "align_rotation": fitted.tolist(), "align_contest": list(dict.fromkeys(rivals))})
-        info["align_sync"] = {"rule_choice": rule, "collection_choice": name, "pose": "fitted",
+        info["align_sync"] = {"rule_choice": rule, "collection_choice": name, "pose": pose,
                               "degrees_between": between, "applied": True, "contested": contested}
     return (*pose_shapes(shape1, shape2, info, info["align_choice"]), info)
 

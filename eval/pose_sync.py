@@ -40,12 +40,20 @@ NO_PRIOR_SYNC_TRUST = "support"  # arbitrary poses (no prior): measured on SMAL_
 SYNC_TRUST_BEFORE = "both"  # what runs stored before the per-regime default ran with
 # What the collection hands a pair it overrides: the nearest of the pair's own candidates, or the relative
 # rotation of one rotation a shape refitted to the pairs' rigid fits themselves (`fitted`, fitted_rotations).
-SYNC_POSE_MODES = ("candidate", "fitted")
+SYNC_POSE_MODES = ("candidate", "fitted", "canonical")
 DEFAULT_SYNC_POSE = "fitted"  # on data stored upright: measured on SCAPE_r and FAUST_r training pairs
 NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` no better on SMAL_r training pairs
 SYNC_POSE_BEFORE = "candidate"
 SYNC_FIT_NAME = "fit"  # the hypothesis the fitted rotations follow: the plain rigid fit on the mirror-checked map
 SYNC_FIT_INLIER_DEG = 30.0  # a pair's fit counts where it lies this close to what the shapes imply
+# `canonical`: each shape's canonical frame (eval.align.canonical_frame) turned by one of its four half-turns
+# (identity, 180 degrees about each canonical axis), the turns chosen to agree with the most pairs' choices
+HALF_TURN_SIGNS = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)  # the product of two: index XOR
+CANONICAL_VOTE_DEG = 45.0  # a pair votes for the relative turn nearest its choice where that lies this close
+CANONICAL_STARTS = 200  # seeded random starts of the label search
+CANONICAL_RULE = ("each shape posed in its canonical frame (principal axes signed by their third moments) turned by one "
+                  "of its four half-turns; the turns agree with the most pairs whose choice lies within "
+                  f"{CANONICAL_VOTE_DEG:g} degrees of a relative turn ({CANONICAL_STARTS} seeded starts, single changes)")
 SYNC_RULE = (f"spectral rotation synchronisation over the split's pairs (at most {SYNC_MAX_PAIRS}); a choice over "
              f"{SYNC_FAR_DEG:g} degrees from the collection's candidate is replaced where both shapes agree with "
              f">= {SYNC_MIN_AGREEMENT:g} of their pairs (within {SYNC_INLIER_DEG:g} degrees)")
@@ -146,10 +154,55 @@ def fitted_rotations(records: dict, sync: dict, inlier_deg: float = SYNC_FIT_INL
     return {n: A[i] for n, i in idx.items() if i in done}
 
 
-def fitted_pose(source: str, target: str, sync: dict) -> np.ndarray | None:
-    """A_s A_t^T from the collection's fitted rotations (`fitted_rotations`, stored as such), or None
-    where either shape has none."""
-    fitted = sync.get("fitted_rotations") or {}
+def canonical_rotations(records: dict, frames: dict, vote_deg: float = CANONICAL_VOTE_DEG,
+                        starts: int = CANONICAL_STARTS, seed: int = 0) -> dict:
+    """{"rotations": {shape: Q_s T_s}, "turns": {shape: 0-3}, "votes", "agreeing"}: each shape's canonical
+    frame Q_s (`frames`) times one of HALF_TURN_SIGNS, so that Q_s T_s T_t Q_t^T matches the most pairs'
+    choices. A canonical frame is defined up to exactly those turns (the signs of its axes), and for shapes
+    of one kind (quadrupeds) the axes themselves hold from shape to shape, so one discrete choice a shape
+    is left; each pair votes for the relative turn nearest its own choice. The answer holds up to one turn
+    of every shape, which no pair sees. Measured on SMAL_r training pairs: docs/experiments.md s82."""
+    names = sorted(frames)
+    idx = {n: i for i, n in enumerate(names)}
+    Q = {n: np.asarray(frames[n], float) for n in names}
+    votes = []
+    for r in records.values():
+        s, t = r["source"], r["target"]
+        if s not in idx or t not in idx:
+            continue
+        R = np.asarray(r["candidates"][r["choice"]], float)
+        degrees = [angle_between(Q[s] @ np.diag(h) @ Q[t].T, R) for h in HALF_TURN_SIGNS]
+        h = int(np.argmin(degrees))
+        if degrees[h] < vote_deg:
+            votes.append((idx[s], idx[t], h))
+    around: list[list] = [[] for _ in names]
+    for s, t, h in votes:
+        around[s].append((t, h))
+        around[t].append((s, h))
+    rng = np.random.default_rng(seed)
+    best_turns, best = np.zeros(len(names), int), -1
+    for _ in range(starts):
+        turns = rng.integers(0, 4, len(names))
+        for _ in range(100):  # single changes to each shape's best turn given the others', until none helps
+            changed = False
+            for i in range(len(names)):
+                count = np.bincount([turns[j] ^ h for j, h in around[i]], minlength=4)
+                k = int(np.argmax(count))
+                if count[k] > count[turns[i]]:
+                    turns[i], changed = k, True
+            if not changed:
+                break
+        agreeing = sum(int(turns[s] ^ turns[t] == h) for s, t, h in votes)
+        if agreeing > best:
+            best_turns, best = turns.copy(), agreeing
+    return {"rotations": {n: Q[n] @ np.diag(HALF_TURN_SIGNS[best_turns[i]]) for n, i in idx.items()},
+            "turns": {n: int(best_turns[i]) for n, i in idx.items()}, "votes": len(votes), "agreeing": max(best, 0)}
+
+
+def fitted_pose(source: str, target: str, sync: dict, key: str = "fitted_rotations") -> np.ndarray | None:
+    """A_s A_t^T from the collection's fitted rotations (`fitted_rotations`, stored as such; `key`
+    `canonical_rotations` for the canonical ones), or None where either shape has none."""
+    fitted = sync.get(key) or {}
     if source not in fitted or target not in fitted:
         return None
     return np.asarray(fitted[source], float) @ np.asarray(fitted[target], float).T
@@ -208,7 +261,7 @@ def pair_record(entry: dict, root, pair, prior: str, contest: str) -> dict:
     """One pair of the graph as synchronise_collection reads it (`auto`'s hypotheses, no ground truth), or
     {"error": ...} for a pair that cannot be aligned (it then stays out of the graph)."""
     from . import datasets as ds
-    from .align import auto_hypotheses
+    from .align import auto_hypotheses, canonical_frame
 
     try:
         s1, s2 = ds.load_shape(entry, root, pair.shape1), ds.load_shape(entry, root, pair.shape2)
@@ -216,7 +269,8 @@ def pair_record(entry: dict, root, pair, prior: str, contest: str) -> dict:
     except Exception as exc:  # a bad mesh fails its own pairs later, with the error; here it is left out
         return {"pair": pair.id, "error": f"{type(exc).__name__}: {exc}"}
     return {"pair": pair.id, "source": pair.shape2, "target": pair.shape1, "choice": info["align_choice"],
-            "candidates": {name: c["rotation"] for name, c in info["align_candidates"].items()}}
+            "candidates": {name: c["rotation"] for name, c in info["align_candidates"].items()},
+            "frames": {pair.shape2: canonical_frame(s2.verts_unit).tolist(), pair.shape1: canonical_frame(s1.verts_unit).tolist()}}
 
 
 # The half-turn vote: a run's contests between a pose and its half-turn, settled over the collection. A

@@ -108,6 +108,11 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
     sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}, "support": {}}
     fitted = ({"fitted_rotations": {k: A.tolist() for k, A in pose_sync.fitted_rotations(records, sync).items()}}
               if plan.cfg.get("pose_sync_pose") == "fitted" else {})
+    if plan.cfg.get("pose_sync_pose") == "canonical":
+        frames = {name: Q for rec in records.values() for name, Q in rec["frames"].items()}
+        canonical = pose_sync.canonical_rotations(records, frames)
+        fitted = {"canonical_rotations": {k: A.tolist() for k, A in canonical["rotations"].items()},
+                  "canonical_turns": canonical["turns"], "canonical_votes": [canonical["votes"], canonical["agreeing"]]}
     out = {"rule": plan.spec["pose_sync_rule"], "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
            "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},

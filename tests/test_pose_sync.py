@@ -337,6 +337,70 @@ def test_under_fitted_poses_the_collection_s_rotation_replaces_a_near_choice_and
         plan_run("synthetic", "snk", {"pose_sync_pose": "maybe"}, out=tmp_path)
 
 
+def test_canonical_turns_agree_with_the_pairs_and_mend_the_pairs_that_chose_a_turn():
+    """`pose_sync_pose=canonical`: shapes whose canonical frames are exact up to a half-turn each (the sign
+    ambiguity of principal axes), pairs whose choices lie 10 degrees from the truth, a fifth of them turned
+    by a half-turn about a canonical axis and a few at random poses (no vote): every pair gets its true
+    relative pose, to rounding, and a choice farther than CANONICAL_VOTE_DEG from every relative turn does
+    not vote."""
+    from eval.pose_sync import CANONICAL_VOTE_DEG, HALF_TURN_SIGNS, canonical_rotations
+
+    rng = np.random.default_rng(3)
+    n = 10
+    A = [random_rotation(rng) for _ in range(n)]  # each shape's true pose in the common frame
+    turns = rng.integers(0, 4, n)
+    frames = {f"s{i}": A[i] @ np.diag(HALF_TURN_SIGNS[turns[i]]) for i in range(n)}  # what the shape's axes give
+    records, voting, turned = {}, 0, 0
+    for s in range(n):
+        for t in range(s + 1, n):
+            true = A[s] @ A[t].T
+            k = len(records)
+            if k % 5 == 1:
+                turned += 1
+                choice = frames[f"s{s}"] @ np.diag(HALF_TURN_SIGNS[rng.integers(1, 4)]) @ frames[f"s{s}"].T @ true
+            elif k % 11 == 3:
+                choice = true @ _about(rng.normal(size=3), 90.0)
+            else:
+                choice = true @ _about(rng.normal(size=3), 10.0)
+            voting += min(angle_between(frames[f"s{s}"] @ np.diag(h) @ frames[f"s{t}"].T, choice)
+                          for h in HALF_TURN_SIGNS) < CANONICAL_VOTE_DEG
+            records[f"{s}__{t}"] = {"source": f"s{s}", "target": f"s{t}", "choice": "fit",
+                                    "candidates": {"fit": choice.tolist()}}
+    assert turned == 9
+    out = canonical_rotations(records, frames)
+    assert out["votes"] == voting < len(records) and out["agreeing"] <= out["votes"]
+    for r in records.values():
+        rel = np.asarray(out["rotations"][r["source"]]) @ np.asarray(out["rotations"][r["target"]]).T
+        s, t = int(r["source"][1:]), int(r["target"][1:])
+        assert angle_between(rel, A[s] @ A[t].T) < 1e-5
+    # the turns are what each frame lacks, up to one turn of all shapes
+    rel_turns = {i: int(turns[i]) ^ out["turns"][f"s{i}"] for i in range(n)}
+    assert len(set(rel_turns.values())) == 1
+
+
+def test_a_run_under_canonical_poses_stores_the_turns_and_poses_each_pair_from_them(tmp_path):
+    """The split's canonical rotations are stored in `pose_sync.json` and each row takes the candidate
+    `collection` from them; the rule is in the run key, and the run is labelled."""
+    from eval import store
+    from eval.runner import execute, plan_run
+    from reports.tables import run_label
+
+    plan = plan_run("synthetic", "nn-xyz", {"align": "auto", "align_prior": "none", "pose_sync_pose": "canonical"},
+                    pairs=2, out=tmp_path)
+    assert "canonical_rule" in plan.spec
+    assert run_label(plan.spec) == "nn-xyz[align=auto,align_prior=none,pose_sync_pose=canonical]"
+    execute(plan, progress=False)
+    stored = json.loads((plan.rdir / "pose_sync.json").read_text())
+    assert len(stored["canonical_rotations"]) == len(stored["canonical_turns"]) == 6
+    assert stored["canonical_votes"][0] >= stored["canonical_votes"][1] > 0
+    A = {k: np.asarray(v) for k, v in stored["canonical_rotations"].items()}
+    for row in store.load_rows(plan.rdir):
+        info = row["info"]
+        assert info["align_sync"]["pose"] == "canonical"
+        a, b = row["pair_id"].split("__")
+        assert np.allclose(info["align_candidates"]["collection"]["rotation"], A[b] @ A[a].T)
+
+
 def _turn_info(degrees: dict, orientation: dict, errors: dict | None = None) -> dict:
     """A contested row's info as the half-turn vote reads it: each hypothesis's degrees from the
     collection's pose, its map's orientation score and its error."""
