@@ -12,7 +12,7 @@ spread sample), `auto`'s hypotheses and choice (no ground truth) and the oracle 
 from FILE. `--rotate` turns every shape by a rotation of its own, seeded by its name and the same in
 each of its pairs (regime ii: only the no-prior rule applies). `score` synchronises each file's pairs as
 a run does and prints, for the rule's choice, the synchronised choice, the collection's fitted rotation
-(`pose_sync_pose=fitted`), the oracle rotations synchronised (how consistent a pose a shape is) and the
+(`pose_sync_pose=fitted`), the shapes' turned canonical frames (`pose_sync_pose=canonical`), the oracle rotations synchronised (how consistent a pose a shape is) and the
 best candidate (the last two need the truth), the angle from the oracle: mean, median, pairs over 30
 and over 90 degrees; then how many pairs the synchronisation overrides, mends (over 30 degrees before,
 within after) and breaks.

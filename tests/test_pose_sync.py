@@ -401,6 +401,39 @@ def test_a_run_under_canonical_poses_stores_the_turns_and_poses_each_pair_from_t
         assert np.allclose(info["align_candidates"]["collection"]["rotation"], A[b] @ A[a].T)
 
 
+def _oracle_records(data_root, dataset: str, limit: int = 600):
+    """Training pairs whose only candidate is the oracle rotation, and the shapes' canonical frames."""
+    from eval import datasets as ds
+    from eval.align import canonical_frame, oracle_rotation
+    from protocols import get_protocol
+
+    entry = get_protocol(dataset)
+    pairs = ds.all_pairs(entry, data_root, "train")[0]
+    if len(pairs) > limit:
+        pairs = [pairs[i] for i in np.random.default_rng(0).choice(len(pairs), limit, replace=False)]
+    names = sorted({s for p in pairs for s in (p.shape1, p.shape2)})
+    shapes = {n: ds.load_shape(entry, data_root, n) for n in names}
+    records = {p.id: {"source": p.shape2, "target": p.shape1, "choice": "oracle", "candidates": {
+        "oracle": oracle_rotation(shapes[p.shape1].verts_unit, shapes[p.shape2].verts_unit, ds.pair_truth(entry, data_root, p))}}
+        for p in pairs}
+    return records, {n: canonical_frame(s.verts_unit) for n, s in shapes.items()}
+
+
+def test_smal_r_principal_axes_correspond_up_to_a_half_turn_a_shape_and_scape_r_s_do_not(data_root):
+    """Why `pose_sync_pose=canonical` is for SMAL_r's animals and not for people: fed the true relative
+    poses, one half-turn a shape of its canonical frame poses 99.4 % of SMAL_r's 496 training pairs within
+    30 degrees of the truth (median 8.4), and 62 % of 600 of SCAPE_r's."""
+    from eval.pose_sync import canonical_rotations
+
+    share = {}
+    for dataset in ("smal", "scape"):
+        records, frames = _oracle_records(data_root, dataset)
+        A = canonical_rotations(records, frames)["rotations"]
+        off = [angle_between(A[r["source"]] @ A[r["target"]].T, r["candidates"]["oracle"]) for r in records.values()]
+        share[dataset] = float(np.mean(np.asarray(off) < 30.0))
+    assert share["smal"] >= 0.97 and share["scape"] <= 0.8, share
+
+
 def _turn_info(degrees: dict, orientation: dict, errors: dict | None = None) -> dict:
     """A contested row's info as the half-turn vote reads it: each hypothesis's degrees from the
     collection's pose, its map's orientation score and its error."""
