@@ -8,7 +8,8 @@ oracle than each pair's own rule? Measured on the pairs of a split, against the 
         [--trust support] [--only-beyond both] [--fitted DEG --limit N] [--band LO HI]
 
 `collect` stores, for every pair of the split (or `--edges` random ones, plus `--sample` pairs of its
-spread sample), `auto`'s hypotheses and choice (no ground truth) and the oracle rotation; it resumes
+spread sample), `auto`'s hypotheses and choice (no ground truth), both shapes' canonical frames and the
+oracle rotation; it resumes
 from FILE. `--rotate` turns every shape by a rotation of its own, seeded by its name and the same in
 each of its pairs (regime ii: only the no-prior rule applies). `score` synchronises each file's pairs as
 a run does and prints, for the rule's choice, the synchronised choice, the collection's fitted rotation
@@ -54,7 +55,7 @@ def collect(args) -> None:
     from tqdm import tqdm
 
     from eval import datasets as ds
-    from eval.align import auto_hypotheses, oracle_rotation, resolve_prior, rotated
+    from eval.align import auto_hypotheses, canonical_frame, oracle_rotation, resolve_prior, rotated
     from protocols import get_protocol
 
     entry, root = get_protocol(args.dataset), ds.data_root()
@@ -74,6 +75,7 @@ def collect(args) -> None:
         row = {"dataset": entry["name"], "rotate": args.rotate, "prior": prior, "pair": p.id,
                "target": p.shape1, "source": p.shape2, "choice": info["align_choice"],
                "candidates": {k: v["rotation"] for k, v in info["align_candidates"].items()},
+               "frames": {p.shape2: canonical_frame(s2.verts_unit).tolist(), p.shape1: canonical_frame(s1.verts_unit).tolist()},
                "oracle": oracle_rotation(s1.verts_unit, s2.verts_unit, ds.pair_truth(entry, root, p)).tolist()}
         with out.open("a") as fh:
             fh.write(json.dumps(row) + "\n")
@@ -88,14 +90,20 @@ def fitted_relative(rows: list[dict], sync: dict) -> dict:
     return {r["pair"]: fitted_pose(r["source"], r["target"], fitted) for r in rows}
 
 
-def shape_frames(rows: list[dict]) -> dict:
-    """{shape: its canonical frame} as the run's pair records hold them (eval.pose_sync.pair_record), from
-    the shapes as collected (turned by their own rotations under --rotate)."""
+def shape_frames(rows: list[dict]) -> dict | None:
+    """{shape: its canonical frame}: as `collect` stored them in each row, else from the shapes as collected
+    (turned by their own rotations under --rotate; files collected before the frames were stored), or
+    None where neither is at hand (a dataset not installed)."""
     from eval import datasets as ds
     from eval.align import canonical_frame, rotated
     from protocols import get_protocol
 
-    entry, root, frames = get_protocol(rows[0]["dataset"]), ds.data_root(), {}
+    if all("frames" in r for r in rows):
+        return {name: np.asarray(Q) for r in rows for name, Q in r["frames"].items()}
+    try:
+        entry, root, frames = get_protocol(rows[0]["dataset"]), ds.data_root(), {}
+    except KeyError:
+        return None
     for name in sorted({r[k] for r in rows for k in ("source", "target")}):
         shape = ds.load_shape(entry, root, name)
         frames[name] = canonical_frame((rotated(shape, shape_rotation(name)) if rows[0]["rotate"] else shape).verts_unit)
@@ -112,7 +120,8 @@ def summary(rows: list[dict], **rule) -> dict:
     names = sorted(sync["rotations"])
     idx = {n: i for i, n in enumerate(names)}
     A_oracle = synchronise(len(names), [(idx[r["source"]], idx[r["target"]], np.asarray(r["oracle"]), 1.0) for r in rows])
-    canonical = canonical_rotations({r["pair"]: r for r in rows}, shape_frames(rows))["rotations"]
+    frames = shape_frames(rows)
+    canonical = canonical_rotations({r["pair"]: r for r in rows}, frames)["rotations"] if frames else None
     off = {"rule": [], "synchronised": [], "fitted": [], "canonical": [], "oracle synchronised": [], "best candidate": []}
     applied = 0
     for r in rows:
@@ -123,10 +132,11 @@ def summary(rows: list[dict], **rule) -> dict:
         off["rule"].append(angle_between(np.asarray(r["candidates"][r["choice"]]), R_oracle))
         off["synchronised"].append(angle_between(np.asarray(r["candidates"][name]), R_oracle))
         off["fitted"].append(angle_between(smooth[r["pair"]], R_oracle) if smooth[r["pair"]] is not None else np.nan)
-        off["canonical"].append(angle_between(canonical[r["source"]] @ canonical[r["target"]].T, R_oracle))
+        if canonical:
+            off["canonical"].append(angle_between(canonical[r["source"]] @ canonical[r["target"]].T, R_oracle))
         off["oracle synchronised"].append(angle_between(A_oracle[idx[r["source"]]] @ A_oracle[idx[r["target"]]].T, R_oracle))
         off["best candidate"].append(min(angle_between(np.asarray(R), R_oracle) for R in r["candidates"].values()))
-    off = {k: np.asarray(v) for k, v in off.items()}
+    off = {k: np.asarray(v) for k, v in off.items() if v or k != "canonical"}
     return {"off": off, "applied": applied, "mended": int(((off["rule"] > 30) & (off["synchronised"] <= 30)).sum()),
             "broken": int(((off["rule"] <= 30) & (off["synchronised"] > 30)).sum()),
             "shapes": len({r[k] for r in rows for k in ("source", "target")})}

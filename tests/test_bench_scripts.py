@@ -126,6 +126,17 @@ def test_pose_sync_counts_the_poses_it_mends_and_breaks_against_the_oracle(bench
     assert out["applied"] == 4 and out["mended"] == 4 and out["broken"] == 0 and out["shapes"] == 8
     assert np.all(out["off"]["best candidate"] < 1e-3)
     assert np.all(out["off"]["fitted"] < 1e-3) and np.all(out["off"]["oracle synchronised"] < 1e-3)
+    assert "canonical" not in out["off"]  # no frames stored and no such dataset: the line is left out
+
+    # with each shape's canonical frame stored (its true rotation turned by a half-turn of its axes), the
+    # canonical pose is the truth on every pair, the four turned choices outvoted
+    from eval.pose_sync import HALF_TURN_SIGNS
+
+    A = Rotation.random(8, random_state=3).as_matrix()  # toy_collection's rotations
+    frames = {f"s{i}": (A[i] @ np.diag(HALF_TURN_SIGNS[i % 4])).tolist() for i in range(8)}
+    rows = [{**r, "frames": {r["source"]: frames[r["source"]], r["target"]: frames[r["target"]]}}
+            for r in toy_collection(half_turn)]
+    assert np.all(mod.summary(rows)["off"]["canonical"] < 1e-3)
 
 
 def test_pose_sync_contest_reads_each_thresholds_pick_off_the_contestants_fits(bench_script, tmp_path, capsys):
