@@ -80,6 +80,20 @@ def settle_votes(plan: RunPlan, options: RunOptions) -> dict:
     return out
 
 
+def collection_poses(mode: str | None, records: dict, sync: dict) -> dict:
+    """What `pose_sync.json` stores of one rotation a shape under `pose_sync_pose=mode`: the rotations
+    refitted to the pairs' fits (`fitted`), the shapes' turned canonical frames with their turns and
+    votes (`canonical`), or nothing (`candidate`: the synchronised rotations alone)."""
+    if mode == "fitted":
+        return {"fitted_rotations": {k: A.tolist() for k, A in pose_sync.fitted_rotations(records, sync).items()}}
+    if mode == "canonical":
+        frames = {name: Q for rec in records.values() for name, Q in rec["frames"].items()}
+        canonical = pose_sync.canonical_rotations(records, frames)
+        return {"canonical_rotations": {k: A.tolist() for k, A in canonical["rotations"].items()},
+                "canonical_turns": canonical["turns"], "canonical_votes": [canonical["votes"], canonical["agreeing"]]}
+    return {}
+
+
 def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
     """The split's pose synchronisation (eval.pose_sync), stored beside the rows as `pose_sync.json` and
     read back from there on a resumed run; the pairs' hypotheses are cached, so each pair's own
@@ -106,18 +120,12 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
                 records[rec["pair"]] = rec
     t1 = time.perf_counter()
     sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}, "support": {}}
-    fitted = ({"fitted_rotations": {k: A.tolist() for k, A in pose_sync.fitted_rotations(records, sync).items()}}
-              if plan.cfg.get("pose_sync_pose") == "fitted" else {})
-    if plan.cfg.get("pose_sync_pose") == "canonical":
-        frames = {name: Q for rec in records.values() for name, Q in rec["frames"].items()}
-        canonical = pose_sync.canonical_rotations(records, frames)
-        fitted = {"canonical_rotations": {k: A.tolist() for k, A in canonical["rotations"].items()},
-                  "canonical_turns": canonical["turns"], "canonical_votes": [canonical["votes"], canonical["agreeing"]]}
+    shape_poses = collection_poses(plan.cfg.get("pose_sync_pose"), records, sync)
     out = {"rule": plan.spec["pose_sync_rule"], "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
            "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
            "agreement": sync["agreement"], "support": sync["support"], "choices": {p: r["choice"] for p, r in sorted(records.items())},
-           **fitted}
+           **shape_poses}
     path.write_text(json.dumps(out, indent=1))
     return out
 
