@@ -223,7 +223,8 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     starts; with `sync_contest`, the collection's candidate instead contests the rule's choice (and the
     rule's own contest), and the run's `contest_pick` decides between the fits. With `sync_pose="fitted"`
     the collection's pose is instead its fitted rotations' (eval.pose_sync.fitted_pose), with `canonical`
-    its shapes' turned canonical frames' (eval.pose_sync.canonical_rotations), recorded as the
+    its shapes' turned canonical frames' (eval.pose_sync.canonical_rotations; `canonical-far`: only
+    against a choice farther than SYNC_FAR_DEG), recorded as the
     candidate `collection`: it replaces the rule's choice, or contests it where the two lie more than
     SYNC_FAR_DEG apart and `sync_contest` is set.
     """
@@ -241,10 +242,10 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
         R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[out["p2p_21"]])
         return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
                                             "align_map": dict(out.get("info", {}))}
-    if sync is not None and sync_pose in ("fitted", "canonical"):
+    if sync is not None and sync_pose in ("fitted", "canonical", "canonical-far"):
         from .pose_sync import fitted_pose
 
-        key = f"{sync_pose}_rotations"
+        key = "fitted_rotations" if sync_pose == "fitted" else "canonical_rotations"
         return fitted_alignment(shape1, shape2, prior, contest, fitted_pose(shape2.name, shape1.name, sync, key),
                                 sync_contest, sync_pose)
     info = auto_hypotheses(shape1, shape2, prior, contest)
@@ -269,7 +270,8 @@ def fitted_alignment(shape1, shape2, prior: str, contest: str, fitted: np.ndarra
                      sync_contest: bool, pose: str = "fitted") -> tuple[object, object, dict]:
     """`align_source` under the collection's fitted rotations: the pair's hypotheses with the collection's
     rotation as `collection`, which replaces the rule's choice, or contests it (and the rule's own
-    contest) where they lie more than SYNC_FAR_DEG apart and `sync_contest` is set. Without a fitted
+    contest) where they lie more than SYNC_FAR_DEG apart and `sync_contest` is set; under `canonical-far`
+    a choice within SYNC_FAR_DEG of it stands (the collection's pose recorded, not applied). Without a fitted
     rotation for both shapes the rule's choice stands."""
     from .pose_sync import SYNC_FAR_DEG, angle_between
 
@@ -278,6 +280,10 @@ def fitted_alignment(shape1, shape2, prior: str, contest: str, fitted: np.ndarra
     if fitted is not None:
         rule = info["align_choice"]
         between = angle_between(info["align_candidates"][rule]["rotation"], fitted)
+        if pose == "canonical-far" and between <= SYNC_FAR_DEG:  # near: the pair's own choice stands
+            info["align_sync"] = {"rule_choice": rule, "collection_choice": name, "pose": pose,
+                                  "degrees_between": between, "applied": False, "contested": False}
+            return (*pose_shapes(shape1, shape2, info, rule), info)
         contested = bool(sync_contest and between > SYNC_FAR_DEG)
         rivals = [name, rule, *info["align_contest"]] if contested else []
         info.update({"align_choice": name, "align_rotation": fitted.tolist(), "align_contest": list(dict.fromkeys(rivals))})

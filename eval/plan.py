@@ -14,7 +14,7 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MODES, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST,
                     VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
-from .pose_sync import (CANONICAL_RULE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
+from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
                         NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES,
                         SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
 from .provenance import this_commit
@@ -121,7 +121,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         spec["align_rule"] = ALIGN_RULES[cfg["align"]]
     if cfg.get("pose_sync") == "on":
         spec["pose_sync_rule"] = sync_rule(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
-        if cfg.get("pose_sync_pose") == "canonical":
+        if cfg.get("pose_sync_pose") in CANONICAL_MODES:
             spec["canonical_rule"] = CANONICAL_RULE
     if cfg.get("contest_pick") == VOTE_PICK:
         spec["vote_rule"] = VOTE_RULE

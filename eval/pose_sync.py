@@ -40,7 +40,7 @@ NO_PRIOR_SYNC_TRUST = "support"  # arbitrary poses (no prior): measured on SMAL_
 SYNC_TRUST_BEFORE = "both"  # what runs stored before the per-regime default ran with
 # What the collection hands a pair it overrides: the nearest of the pair's own candidates, or the relative
 # rotation of one rotation a shape refitted to the pairs' rigid fits themselves (`fitted`, fitted_rotations).
-SYNC_POSE_MODES = ("candidate", "fitted", "canonical")
+SYNC_POSE_MODES = ("candidate", "fitted", "canonical", "canonical-far")
 DEFAULT_SYNC_POSE = "fitted"  # on data stored upright: measured on SCAPE_r and FAUST_r training pairs
 NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` no better on SMAL_r training pairs
 SYNC_POSE_BEFORE = "candidate"
@@ -48,6 +48,10 @@ SYNC_FIT_NAME = "fit"  # the hypothesis the fitted rotations follow: the plain r
 SYNC_FIT_INLIER_DEG = 30.0  # a pair's fit counts where it lies this close to what the shapes imply
 # `canonical`: each shape's canonical frame (eval.align.canonical_frame) turned by one of its four half-turns
 # (identity, 180 degrees about each canonical axis), the turns chosen to agree with the most pairs' choices
+# `canonical-far`: the same rotations, but a pair's own choice within SYNC_FAR_DEG of them stands (the rule's
+# pose, fitted as without the collection), and only a farther one meets the canonical pose (contested, or
+# replaced without the contest): docs/experiments.md s82
+CANONICAL_MODES = ("canonical", "canonical-far")
 HALF_TURN_SIGNS = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)  # the product of two: index XOR
 CANONICAL_VOTE_DEG = 45.0  # a pair votes for the relative turn nearest its choice where that lies this close
 CANONICAL_STARTS = 200  # seeded random starts of the label search

@@ -83,10 +83,10 @@ def settle_votes(plan: RunPlan, options: RunOptions) -> dict:
 def collection_poses(mode: str | None, records: dict, sync: dict) -> dict:
     """What `pose_sync.json` stores of one rotation a shape under `pose_sync_pose=mode`: the rotations
     refitted to the pairs' fits (`fitted`), the shapes' turned canonical frames with their turns and
-    votes (`canonical`), or nothing (`candidate`: the synchronised rotations alone)."""
+    votes (`canonical`, `canonical-far`), or nothing (`candidate`: the synchronised rotations alone)."""
     if mode == "fitted":
         return {"fitted_rotations": {k: A.tolist() for k, A in pose_sync.fitted_rotations(records, sync).items()}}
-    if mode == "canonical":
+    if mode in pose_sync.CANONICAL_MODES:
         frames = {name: Q for rec in records.values() for name, Q in rec["frames"].items()}
         canonical = pose_sync.canonical_rotations(records, frames)
         return {"canonical_rotations": {k: A.tolist() for k, A in canonical["rotations"].items()},

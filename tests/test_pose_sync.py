@@ -401,6 +401,41 @@ def test_a_run_under_canonical_poses_stores_the_turns_and_poses_each_pair_from_t
         assert np.allclose(info["align_candidates"]["collection"]["rotation"], A[b] @ A[a].T)
 
 
+def test_under_canonical_far_a_near_choice_stands_and_a_far_one_meets_the_canonical_pose(tmp_path):
+    """`pose_sync_pose=canonical-far`: within SYNC_FAR_DEG of the canonical pose the rule's choice is
+    posed as without the collection (the canonical pose recorded, not applied); farther, the canonical
+    pose contests it where the collection contests, and replaces it where it does not. `canonical`
+    replaces the near choice."""
+    from eval.align import align_source, auto_hypotheses
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+
+    verts, faces, _ = make_shape("blob_00")
+    s1, s2 = Shape("a", verts, faces), Shape("b", verts, faces)
+    rule = auto_hypotheses(s1, s2, "none")["align_choice"]
+    _, alone, _ = align_source("auto", s1, s2, {}, "none")
+    R_rule = np.asarray(auto_hypotheses(s1, s2, "none")["align_candidates"][rule]["rotation"])
+    near, far = R_rule @ _about([0.0, 0.0, 1.0], 20.0), R_rule @ _about([0.0, 0.0, 1.0], 120.0)
+    for R, contest in ((near, True), (far, True), (far, False)):
+        sync = {"rotations": {}, "agreement": {}, "canonical_rotations": {"b": R, "a": np.eye(3)}}
+        _, posed, info = align_source("auto", s1, s2, {}, "none", sync=sync, sync_contest=contest, sync_pose="canonical-far")
+        assert info["align_sync"]["pose"] == "canonical-far"
+        if R is near:
+            assert info["align_choice"] == rule and not info["align_sync"]["applied"] and info["align_contest"] == []
+            assert np.allclose(posed.verts, alone.verts)  # the pose a run without the collection gives
+            _, _, replaced = align_source("auto", s1, s2, {}, "none", sync=sync, sync_contest=True, sync_pose="canonical")
+            assert replaced["align_choice"] == "collection"
+        else:
+            assert info["align_choice"] == "collection" and info["align_sync"]["applied"]
+            assert info["align_sync"]["contested"] == contest
+            assert (set(info["align_contest"]) >= {"collection", rule}) if contest else info["align_contest"] == []
+    from eval.runner import plan_run
+    from reports.tables import run_label
+
+    plan = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync_pose": "canonical-far"}, out=tmp_path)
+    assert "canonical_rule" in plan.spec and run_label(plan.spec) == "snk[align_prior=none,pose_sync_pose=canonical-far]"
+
+
 def _oracle_records(data_root, dataset: str, limit: int = 600):
     """Training pairs whose only candidate is the oracle rotation, and the shapes' canonical frames."""
     from eval import datasets as ds
