@@ -122,7 +122,8 @@ def summary(rows: list[dict], **rule) -> dict:
     A_oracle = synchronise(len(names), [(idx[r["source"]], idx[r["target"]], np.asarray(r["oracle"]), 1.0) for r in rows])
     frames = shape_frames(rows)
     canonical = canonical_rotations({r["pair"]: r for r in rows}, frames)["rotations"] if frames else None
-    off = {"rule": [], "synchronised": [], "fitted": [], "canonical": [], "oracle synchronised": [], "best candidate": []}
+    off = {"rule": [], "synchronised": [], "fitted": [], **({"canonical": []} if canonical else {}),
+           "oracle synchronised": [], "best candidate": []}
     applied = 0
     for r in rows:
         verdict = sync_override(r["source"], r["target"], r["candidates"], r["choice"], sync, **rule)
@@ -136,7 +137,7 @@ def summary(rows: list[dict], **rule) -> dict:
             off["canonical"].append(angle_between(canonical[r["source"]] @ canonical[r["target"]].T, R_oracle))
         off["oracle synchronised"].append(angle_between(A_oracle[idx[r["source"]]] @ A_oracle[idx[r["target"]]].T, R_oracle))
         off["best candidate"].append(min(angle_between(np.asarray(R), R_oracle) for R in r["candidates"].values()))
-    off = {k: np.asarray(v) for k, v in off.items() if v or k != "canonical"}
+    off = {k: np.asarray(v) for k, v in off.items()}
     return {"off": off, "applied": applied, "mended": int(((off["rule"] > 30) & (off["synchronised"] <= 30)).sum()),
             "broken": int(((off["rule"] <= 30) & (off["synchronised"] > 30)).sum()),
             "shapes": len({r[k] for r in rows for k in ("source", "target")})}

@@ -280,15 +280,13 @@ def fitted_alignment(shape1, shape2, prior: str, contest: str, fitted: np.ndarra
     if fitted is not None:
         rule = info["align_choice"]
         between = angle_between(info["align_candidates"][rule]["rotation"], fitted)
-        if pose == "canonical-far" and between <= SYNC_FAR_DEG:  # near: the pair's own choice stands
-            info["align_sync"] = {"rule_choice": rule, "collection_choice": name, "pose": pose,
-                                  "degrees_between": between, "applied": False, "contested": False}
-            return (*pose_shapes(shape1, shape2, info, rule), info)
-        contested = bool(sync_contest and between > SYNC_FAR_DEG)
-        rivals = [name, rule, *info["align_contest"]] if contested else []
-        info.update({"align_choice": name, "align_rotation": fitted.tolist(), "align_contest": list(dict.fromkeys(rivals))})
+        applied = pose != "canonical-far" or between > SYNC_FAR_DEG  # canonical-far: a near choice stands
+        contested = bool(applied and sync_contest and between > SYNC_FAR_DEG)
+        if applied:
+            rivals = [name, rule, *info["align_contest"]] if contested else []
+            info.update({"align_choice": name, "align_rotation": fitted.tolist(), "align_contest": list(dict.fromkeys(rivals))})
         info["align_sync"] = {"rule_choice": rule, "collection_choice": name, "pose": pose,
-                              "degrees_between": between, "applied": True, "contested": contested}
+                              "degrees_between": between, "applied": applied, "contested": contested}
     return (*pose_shapes(shape1, shape2, info, info["align_choice"]), info)
 
 
