@@ -15,8 +15,8 @@ from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MO
                     VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
 from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
-                        NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SYNC_CONTEST_BEFORE, SYNC_CONTEST_MODES,
-                        SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
+                        NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SHARED_AXES_SYNC_POSE, SYNC_CONTEST_BEFORE,
+                        SYNC_CONTEST_MODES, SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
 from .provenance import this_commit
 
 # What `align=auto` sets where a configuration leaves an option out: today's defaults, and what runs
@@ -87,6 +87,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
+        if protocol_sync_pose(entry, cfg, DEFAULT_POSE_SYNC):  # joins the run key, as a set option would
+            cfg.setdefault("pose_sync_pose", SHARED_AXES_SYNC_POSE)
         cfg = fill_auto(cfg, AUTO_DEFAULTS)
         if cfg["pose_sync"] not in POSE_SYNC_MODES:
             raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")
@@ -130,6 +132,16 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         spec["helpers"] = helpers
     return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
                    store.run_dir(store.results_root(out), spec), spec, notes, options or RunOptions())
+
+
+def protocol_sync_pose(entry: dict, cfg: dict, sync_default: str) -> str | None:
+    """The collection's pose a protocol makes the default of an `auto` run without a prior: the canonical
+    pose where its shapes' principal axes correspond (`shared_principal_axes`, the animals of SMAL_r;
+    people's do not), else None (the regime's own default)."""
+    if entry.get("shared_principal_axes") and cfg.get("align_prior") == "none" \
+            and cfg.get("pose_sync", sync_default) == "on":
+        return SHARED_AXES_SYNC_POSE
+    return None
 
 
 def check_vote(cfg: dict) -> None:

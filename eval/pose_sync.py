@@ -43,6 +43,9 @@ SYNC_TRUST_BEFORE = "both"  # what runs stored before the per-regime default ran
 SYNC_POSE_MODES = ("candidate", "fitted", "canonical", "canonical-far")
 DEFAULT_SYNC_POSE = "fitted"  # on data stored upright: measured on SCAPE_r and FAUST_r training pairs
 NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` no better on SMAL_r training pairs
+# arbitrary poses of shapes whose principal axes correspond (a protocol's `shared_principal_axes`, SMAL_r):
+# measured on SMAL_r's 100 distinct training pairs, 14.84 against `candidate`'s 16.39
+SHARED_AXES_SYNC_POSE = "canonical-far"
 SYNC_POSE_BEFORE = "candidate"
 SYNC_FIT_NAME = "fit"  # the hypothesis the fitted rotations follow: the plain rigid fit on the mirror-checked map
 SYNC_FIT_INLIER_DEG = 30.0  # a pair's fit counts where it lies this close to what the shapes imply

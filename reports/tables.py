@@ -12,7 +12,8 @@ from eval import store
 from eval.align import resolve_prior
 from eval.matchers import available, get_matcher
 from eval.metrics import summarise_run
-from eval.plan import AUTO_BEFORE, auto_defaults_for, fill_auto
+from eval.plan import AUTO_BEFORE, auto_defaults_for, fill_auto, protocol_sync_pose
+from eval.pose_sync import NO_PRIOR_SYNC_POSE
 from protocols import ABLATIONS_QUOTED, LATER, PUBLISHED, all_protocols, get_protocol
 
 # Quoted results name datasets as the papers do; this maps them onto our protocol names.
@@ -27,7 +28,8 @@ def run_label(spec: dict) -> str:
     labelled `snk`. A zero-shot run from before `contest_pick`, on data where a contest can start, settled
     its contests by the objective and is labelled so; one from before `pose_sync` is labelled
     `pose_sync=off`, one from before `pose_sync_contest` (where contests can start) `pose_sync_contest=off`,
-    one without a prior from before its own `pose_sync_trust` default `pose_sync_trust=both`.
+    one without a prior from before its own `pose_sync_trust` default `pose_sync_trust=both`, one on data
+    whose protocol declares `shared_principal_axes` from before its canonical default `pose_sync_pose=candidate`.
     """
     if spec["method"] == "imported":  # maps made elsewhere: the name they were scored under
         return f"{spec['config'].get('name') or 'maps'} (imported)"
@@ -39,10 +41,15 @@ def run_label(spec: dict) -> str:
     config = {**entry.get("before_option", {}), **spec["config"]}  # a run from before an option: what it ran with
     if spec["config"].get("align") == "auto":
         try:
-            defaults["align_prior"] = resolve_prior(defaults.get("align_prior", "protocol"), get_protocol(spec["dataset"]))
+            protocol = get_protocol(spec["dataset"])
+            defaults["align_prior"] = resolve_prior(defaults.get("align_prior", "protocol"), protocol)
         except (KeyError, ValueError):  # a protocol not installed here: compare with the default as it is
-            pass
+            protocol = {}
         config = fill_auto(config, AUTO_BEFORE)  # a run from before an option: what it ran with
+        shared_pose = protocol_sync_pose(protocol, config, AUTO_BEFORE["pose_sync"])
+        if shared_pose:  # the protocol's default; a run from before it posed the collection by `candidate`
+            defaults["pose_sync_pose"] = shared_pose
+            config.setdefault("pose_sync_pose", NO_PRIOR_SYNC_POSE)
         for key, value in auto_defaults_for(config).items():
             defaults.setdefault(key, value)
     diff = [f"{k}={v}" for k, v in sorted(config.items()) if defaults.get(k, object()) != v]

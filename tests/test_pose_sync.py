@@ -5,6 +5,7 @@ run records the collection's verdict in every row."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -434,6 +435,39 @@ def test_under_canonical_far_a_near_choice_stands_and_a_far_one_meets_the_canoni
 
     plan = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync_pose": "canonical-far"}, out=tmp_path)
     assert "canonical_rule" in plan.spec and run_label(plan.spec) == "snk[align_prior=none,pose_sync_pose=canonical-far]"
+
+
+def test_a_protocol_whose_shapes_share_principal_axes_defaults_to_the_canonical_pose(tmp_path, monkeypatch):
+    """`shared_principal_axes = true` in a protocol (SMAL_r) makes `canonical-far` the collection's pose of
+    an `auto` run without a prior: the run key is that of the run setting it, and it is labelled plainly;
+    a run from before, which posed the collection by `candidate`, is labelled so. With a prior, or
+    without the collection, or on a protocol without the key, the defaults are unchanged."""
+    from eval.runner import plan_run
+    from reports.tables import run_label
+
+    text = (Path(__file__).resolve().parents[1] / "protocols" / "synthetic.toml").read_text()
+    assert "pre_aligned = true" in text
+    protos = tmp_path / "protocols"
+    protos.mkdir()
+    (protos / "axes.toml").write_text(text.replace('name = "synthetic"', 'name = "axes"').replace(
+        'aliases = ["demo"]', "aliases = []").replace("pre_aligned = true", "pre_aligned = false\nshared_principal_axes = true"))
+    monkeypatch.setenv("SNK_BENCH_PROTOCOLS", str(protos))
+    out = tmp_path / "results"
+    default = plan_run("axes", "snk", out=out)
+    assert default.cfg["align_prior"] == "none" and default.cfg["pose_sync_pose"] == "canonical-far"
+    assert "canonical_rule" in default.spec and run_label(default.spec) == "snk"
+    assert default.rdir == plan_run("axes", "snk", {"pose_sync_pose": "canonical-far"}, out=out).rdir
+    before = {**default.spec, "config": {k: v for k, v in default.cfg.items() if k != "pose_sync_pose"}}
+    assert run_label(before) == "snk[pose_sync_pose=candidate]"
+    candidate = plan_run("axes", "snk", {"pose_sync_pose": "candidate"}, out=out)
+    assert candidate.rdir != default.rdir and run_label(candidate.spec) == "snk[pose_sync_pose=candidate]"
+    assert run_label(plan_run("axes", "snk", {"pose_sync_pose": "canonical"}, out=out).spec) == "snk[pose_sync_pose=canonical]"
+    facing = plan_run("axes", "snk", {"align_prior": "facing"}, out=out)
+    assert facing.cfg["pose_sync_pose"] == "fitted" and run_label(facing.spec) == "snk[align_prior=facing]"
+    off = plan_run("axes", "snk", {"pose_sync": "off"}, out=out)
+    assert "pose_sync_pose" not in off.cfg and run_label(off.spec) == "snk[pose_sync=off]"
+    free = plan_run("synthetic", "snk", {"align_prior": "none"}, out=out)
+    assert "pose_sync_pose" not in free.cfg and run_label(free.spec) == "snk[align_prior=none]"
 
 
 def _oracle_records(data_root, dataset: str, limit: int = 600):
