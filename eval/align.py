@@ -242,9 +242,9 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
         R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[out["p2p_21"]])
         return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
                                             "align_map": dict(out.get("info", {}))}
-    if sync is not None and sync_pose in ("fitted", "canonical", "canonical-far"):
-        from .pose_sync import fitted_pose
+    from .pose_sync import CANONICAL_MODES, fitted_pose  # here: pose_sync imports this module
 
+    if sync is not None and (sync_pose == "fitted" or sync_pose in CANONICAL_MODES):
         key = "fitted_rotations" if sync_pose == "fitted" else "canonical_rotations"
         return fitted_alignment(shape1, shape2, prior, contest, fitted_pose(shape2.name, shape1.name, sync, key),
                                 sync_contest, sync_pose)

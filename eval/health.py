@@ -60,6 +60,13 @@ def deep_problems(entry: dict, root: Path | None) -> list[str]:
     return problems
 
 
+def pose_facts(entry: dict) -> str:
+    """What the protocol says of its shapes' poses, which sets `align=auto`'s defaults there."""
+    if entry.get("pre_aligned"):
+        return "stored upright"
+    return "arbitrary" + (", principal axes shared" if entry.get("shared_principal_axes") else "")
+
+
 def dataset_report(root: Path | None, check: bool = False) -> list[str]:
     lines = []
     for entry in all_protocols().values():
@@ -75,7 +82,7 @@ def dataset_report(root: Path | None, check: bool = False) -> list[str]:
         split_txt = ", ".join(f"{s} {n}" for s, n in splits.items())
         rebuilt = " [REBUILT copy]" if entry.get("rebuilt") else ""
         lines.append(f"- {title}{rebuilt}: {where}: {len(names)} shapes ({split_txt}), {len(pairs)} test pairs "
-                     f"({entry['pairs']['kind']}, truth: {entry['ground_truth']['kind']})")
+                     f"({entry['pairs']['kind']}, truth: {entry['ground_truth']['kind']}; poses: {pose_facts(entry)})")
         for problem in notes + file_problems(entry, root) + (deep_problems(entry, root) if check else []):
             lines.append(f"    problem: {problem}")
     return lines

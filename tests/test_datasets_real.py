@@ -50,6 +50,9 @@ def test_listing_reports_problems(data_root):
     assert "sampleID.vts" in text  # stray ground-truth file
     assert "3, 5, 6, 27, 40, 42, 43" in text  # SHREC'19 shapes missing from this copy
     assert "FAUST_r" in text and "190 test pairs" in text
+    poses = {line.split(" ")[1]: line.rsplit("poses: ", 1)[-1] for line in text.splitlines() if line.startswith("- ")}
+    assert poses["FAUST_r"] == poses["SCAPE_r"] == "stored upright)"  # what align=auto's defaults follow
+    assert poses["SMAL_r"] == "arbitrary, principal axes shared)" and poses["SHREC19_original"] == "arbitrary)"
 
 
 def test_vts_ground_truth_is_consistent(data_root):
