@@ -55,7 +55,8 @@ def collect(args) -> None:
     from tqdm import tqdm
 
     from eval import datasets as ds
-    from eval.align import auto_hypotheses, canonical_frame, oracle_rotation, resolve_prior, rotated
+    from eval.align import DEFAULT_POSE_CONTEST, oracle_rotation, resolve_prior, rotated
+    from eval.pose_sync import hypotheses_record
     from protocols import get_protocol
 
     entry, root = get_protocol(args.dataset), ds.data_root()
@@ -71,11 +72,8 @@ def collect(args) -> None:
         s1, s2 = ds.load_shape(entry, root, p.shape1), ds.load_shape(entry, root, p.shape2)
         if args.rotate:
             s1, s2 = rotated(s1, shape_rotation(p.shape1)), rotated(s2, shape_rotation(p.shape2))
-        info = auto_hypotheses(s1, s2, prior)
-        row = {"dataset": entry["name"], "rotate": args.rotate, "prior": prior, "pair": p.id,
-               "target": p.shape1, "source": p.shape2, "choice": info["align_choice"],
-               "candidates": {k: v["rotation"] for k, v in info["align_candidates"].items()},
-               "frames": {p.shape2: canonical_frame(s2.verts_unit).tolist(), p.shape1: canonical_frame(s1.verts_unit).tolist()},
+        row = {"dataset": entry["name"], "rotate": args.rotate, "prior": prior,
+               **hypotheses_record(p, s1, s2, prior, DEFAULT_POSE_CONTEST),
                "oracle": oracle_rotation(s1.verts_unit, s2.verts_unit, ds.pair_truth(entry, root, p)).tolist()}
         with out.open("a") as fh:
             fh.write(json.dumps(row) + "\n")

@@ -268,16 +268,24 @@ def pair_record(entry: dict, root, pair, prior: str, contest: str) -> dict:
     """One pair of the graph as synchronise_collection reads it (`auto`'s hypotheses, no ground truth), or
     {"error": ...} for a pair that cannot be aligned (it then stays out of the graph)."""
     from . import datasets as ds
-    from .align import auto_hypotheses, canonical_frame
 
     try:
         s1, s2 = ds.load_shape(entry, root, pair.shape1), ds.load_shape(entry, root, pair.shape2)
-        info = auto_hypotheses(s1, s2, prior, contest)
+        return hypotheses_record(pair, s1, s2, prior, contest)
     except Exception as exc:  # a bad mesh fails its own pairs later, with the error; here it is left out
         return {"pair": pair.id, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def hypotheses_record(pair, shape1, shape2, prior: str, contest: str) -> dict:
+    """`auto`'s hypotheses and choice for the loaded shapes of `pair` (target, source), and both shapes'
+    canonical frames: a graph pair's record."""
+    from .align import auto_hypotheses, canonical_frame
+
+    info = auto_hypotheses(shape1, shape2, prior, contest)
     return {"pair": pair.id, "source": pair.shape2, "target": pair.shape1, "choice": info["align_choice"],
             "candidates": {name: c["rotation"] for name, c in info["align_candidates"].items()},
-            "frames": {pair.shape2: canonical_frame(s2.verts_unit).tolist(), pair.shape1: canonical_frame(s1.verts_unit).tolist()}}
+            "frames": {pair.shape2: canonical_frame(shape2.verts_unit).tolist(),
+                       pair.shape1: canonical_frame(shape1.verts_unit).tolist()}}
 
 
 # The half-turn vote: a run's contests between a pose and its half-turn, settled over the collection. A
