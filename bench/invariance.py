@@ -1,7 +1,7 @@
 """Regime ii on real data: the same pairs as stored and with every shape turned by a random rotation.
 
     SNK_BENCH_DATA=DATA OMP_NUM_THREADS=1 python bench/invariance.py --dataset scape --pairs 20 [--methods zoomout,snk]
-        [--split train] [--seed 7] --results RESULTS
+        [--split train] [--seed 7] [--jobs 1] --results RESULTS
 
 Writes a copy of the dataset's shapes, each turned by its own seeded random rotation (same meshes and
 ground truth), to RESULTS/turned-data (outside the project), with a protocol entry that marks it as not
@@ -49,12 +49,12 @@ def write_turned_copy(entry: dict, root: Path, dest: Path, seed: int) -> str:
     return name
 
 
-def errors(dataset, method, sets, pairs, split, results, data_root) -> dict:
+def errors(dataset, method, sets, pairs, split, results, data_root, jobs: int = 1) -> dict:
     from eval.runner import execute, plan_run
     from eval.store import read_run
 
     plan = plan_run(dataset, method, sets, pairs, out=results, data_root=data_root, split=split)
-    execute(plan)
+    execute(plan, jobs=jobs)
     return {r["pair_id"]: r["mean_error_x100"] for r in read_run(plan.rdir).ok}
 
 
@@ -68,6 +68,7 @@ def main() -> None:
     ap.add_argument("--methods", default="zoomout,snk")
     ap.add_argument("--split", default="train")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--jobs", type=int, default=1, help="pairs side by side (one thread each with OMP_NUM_THREADS=1)")
     ap.add_argument("--results", required=True)
     args = ap.parse_args()
     results, root = Path(args.results), ds.data_root()
@@ -77,12 +78,12 @@ def main() -> None:
     os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
                                                                       str(turned_root / "protocols")]))
     for method in args.methods.split(","):
-        stored = errors(entry["name"], method, {}, args.pairs, args.split, results, None)
+        stored = errors(entry["name"], method, {}, args.pairs, args.split, results, None, args.jobs)
         variants = {"stored": stored}
         if method.startswith("snk"):
             variants["stored, no prior"] = errors(entry["name"], method, {"align_prior": "none"}, args.pairs,
-                                                  args.split, results, None)
-        variants["turned"] = errors(turned, method, {}, args.pairs, args.split, results, str(turned_root))
+                                                  args.split, results, None, args.jobs)
+        variants["turned"] = errors(turned, method, {}, args.pairs, args.split, results, str(turned_root), args.jobs)
         names = list(variants)
         print(f"\n{method} on {args.pairs} {args.split} pairs of {entry['name']}: error x100")
         print(f"{'pair':<24}" + "".join(f"{n:>18}" for n in names))
