@@ -94,10 +94,11 @@ def shape_frames(rows: list[dict]) -> dict | None:
     None where neither is at hand (a dataset not installed)."""
     from eval import datasets as ds
     from eval.align import canonical_frame, rotated
+    from eval.pose_sync import record_frames
     from protocols import get_protocol
 
     if all("frames" in r for r in rows):
-        return {name: np.asarray(Q) for r in rows for name, Q in r["frames"].items()}
+        return record_frames(rows)
     try:
         entry, root, frames = get_protocol(rows[0]["dataset"]), ds.data_root(), {}
     except KeyError:

@@ -281,7 +281,7 @@ def fitted_alignment(shape1, shape2, prior: str, contest: str, fitted: np.ndarra
         rule = info["align_choice"]
         between = angle_between(info["align_candidates"][rule]["rotation"], fitted)
         applied = pose != "canonical-far" or between > SYNC_FAR_DEG  # canonical-far: a near choice stands
-        contested = bool(applied and sync_contest and between > SYNC_FAR_DEG)
+        contested = bool(sync_contest and between > SYNC_FAR_DEG)  # a far choice: the pose is applied
         if applied:
             rivals = [name, rule, *info["align_contest"]] if contested else []
             info.update({"align_choice": name, "align_rotation": fitted.tolist(), "align_contest": list(dict.fromkeys(rivals))})

@@ -87,8 +87,9 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         cfg["align"] = "none" if entry.get("pre_aligned") else "auto"
     if cfg.get("align") == "auto":  # regime: data stored upright (the protocol says so) or arbitrary poses
         cfg["align_prior"] = resolve_prior(cfg.get("align_prior", "protocol"), entry)
-        if protocol_sync_pose(entry, cfg, DEFAULT_POSE_SYNC):  # joins the run key, as a set option would
-            cfg.setdefault("pose_sync_pose", SHARED_AXES_SYNC_POSE)
+        protocol_pose = protocol_sync_pose(entry, cfg, DEFAULT_POSE_SYNC)
+        if protocol_pose:  # joins the run key, as a set option would
+            cfg.setdefault("pose_sync_pose", protocol_pose)
         cfg = fill_auto(cfg, AUTO_DEFAULTS)
         if cfg["pose_sync"] not in POSE_SYNC_MODES:
             raise ValueError(f"unknown pose_sync {cfg['pose_sync']!r}; choose from {', '.join(POSE_SYNC_MODES)}")

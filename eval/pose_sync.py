@@ -276,6 +276,11 @@ def pair_record(entry: dict, root, pair, prior: str, contest: str) -> dict:
         return {"pair": pair.id, "error": f"{type(exc).__name__}: {exc}"}
 
 
+def record_frames(records) -> dict:
+    """{shape: its canonical frame} from graph-pair records (hypotheses_record) that carry them."""
+    return {name: Q for rec in records for name, Q in rec["frames"].items()}
+
+
 def hypotheses_record(pair, shape1, shape2, prior: str, contest: str) -> dict:
     """`auto`'s hypotheses and choice for the loaded shapes of `pair` (target, source), and both shapes'
     canonical frames: a graph pair's record."""

@@ -87,8 +87,7 @@ def collection_poses(mode: str | None, records: dict, sync: dict) -> dict:
     if mode == "fitted":
         return {"fitted_rotations": {k: A.tolist() for k, A in pose_sync.fitted_rotations(records, sync).items()}}
     if mode in pose_sync.CANONICAL_MODES:
-        frames = {name: Q for rec in records.values() for name, Q in rec["frames"].items()}
-        canonical = pose_sync.canonical_rotations(records, frames)
+        canonical = pose_sync.canonical_rotations(records, pose_sync.record_frames(records.values()))
         return {"canonical_rotations": {k: A.tolist() for k, A in canonical["rotations"].items()},
                 "canonical_turns": canonical["turns"], "canonical_votes": [canonical["votes"], canonical["agreeing"]]}
     return {}
