@@ -5,7 +5,7 @@
 
 README.md: the block between its generated-tables markers, `snk-bench report --results results
 --no-quoted --no-details --heading-level 3` (the leaderboard; the table of every run is on the page).
-docs/results.md: a short header, the paper's tables 1 and 2 (the leaderboard's columns of each), the full report with the quoted rows
+docs/results.md: a short header with the commands that made the rows, the paper's tables 1 and 2 (the leaderboard's columns of each), the full report with the quoted rows
 of the SNK paper and of later papers, and the cumulative curves of every dataset (docs/figures/: the leaderboard's runs).
 """
 
@@ -26,7 +26,27 @@ Generated from the per-pair records in [`results/`](../results) by `python bench
 beside the numbers the SNK paper and later papers report ("quoted", each with its source). Rows
 marked "ground-truth alignment, not zero-shot" (ours, `align=oracle`) or "ground-truth-aligned"
 (quoted zero-shot methods of SNK's line, whose public code aligns the non-oriented sets with the
-truth) used the ground truth for the pose. How the runs were made: the README's Results section.
+truth) used the ground truth for the pose.
+
+## How the rows were made
+
+    SNK_BENCH_DATA=DATA bash bench/baselines_full.sh RESULTS 2  # nn-xyz, wks, hks, zoomout: every test pair
+    snk-bench run -d D -m snk --jobs 2 --results RESULTS --set align=oracle   # every test pair, D = faust, scape, smal, shrec19
+    snk-bench run -d D -m snk --jobs 2 --results RESULTS                      # zero-shot, every test pair, D = faust, scape, smal, shrec19
+    snk-bench run -d D -m snk --pairs 20 --jobs 2 --results RESULTS [--set align=oracle]
+    snk-bench run -d D -m snk --pairs 20 --jobs 2 --results RESULTS [--set align=oracle] \\
+        --set restarts=3 --set restart_pick=distortion --set restart_above=0.05   # the restarts rows
+    snk-bench run -d faust -m snk --jobs 2 --results RESULTS --set restarts=3 --set restart_pick=distortion \\
+        --set restart_above=0.05 --reuse RESULTS/FAUST_r/snk/KEY   # every test pair; KEY: the default run's folder
+    snk-bench run -d smal -m snk --set pose_sync_pose=canonical --jobs 2 --results RESULTS   # the canonical-pose row
+    snk-bench run -d smal -m snk --set pose_sync_pose=candidate --jobs 2 --results RESULTS   # SMAL_r's default before canonical-far
+    snk-bench run -d shrec19 -m snk --set pose_contest=turns --jobs 2 --results RESULTS   # the half-turn contest row
+    snk-bench run -d shrec19 -m snk --set pose_contest=turns --set contest_pick=vote --jobs 2 --results RESULTS \\
+        --reuse RESULTS/SHREC19_r_rebuilt/snk/KEY   # the vote row; KEY: the contest row's folder (it refits only what that run passed over)
+    snk-bench export --results RESULTS -o results --split test [--add]
+    snk-bench run ... --skip-shipped results && snk-bench export ... --add --merge   # a run continued on a fresh machine
+    bash bench/snk_ablations.sh RESULTS 2 20 -- --set align=oracle           # the ablation table, FAUST_r and SMAL_r
+    snk-bench run -d shrec19-original -m M --jobs 2 --results RESULTS  # the 60k-vertex release, every pair, M = zoomout, snk
 
 """
 
