@@ -9,6 +9,10 @@ closest to the method's current defaults. Per pair the mean error x100, then ove
 the median of the pair ratios to the reference, how many pairs are within 10 % of it (or better), the
 mean seconds a pair (as stored: a timing only where the runs had the machine to themselves) and the
 mean fit iterations.
+
+`--pick-with I` (repeatable) adds what a rule that runs both the reference and column [I] and keeps one
+map per pair would give, without ground truth: the map of lower geodesic distortion, the map of
+higher orientation score (the rows' `diagnostics`); and, for reference, the better map by the truth.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ def main() -> None:
     ap.add_argument("--method", default="snk")
     ap.add_argument("--split", default="train")
     ap.add_argument("--reference", default=None, help="run key (results folder name) of column [0]")
+    ap.add_argument("--pick-with", type=int, action="append", default=[], metavar="I",
+                    help="also the per-pair pick between column [0] and column [I] (repeatable)")
     args = ap.parse_args()
     runs = [r for r in store.read_runs(Path(args.results))
             if (r.spec.get("dataset"), r.spec.get("method"), r.spec.get("split")) == (args.dataset, args.method, args.split)
@@ -71,7 +77,27 @@ def main() -> None:
     line("pairs within 10 % of [0]", [sum(x <= 1.1 for x in q) for q in ratios], "9d")
     line("seconds a pair", [statistics.mean(r[pid]["timings"]["total_s"] for pid in common) for r in rows], "9.1f")
     line("iterations", [statistics.mean(r[pid]["info"].get("iterations", 0) for pid in common) for r in rows], "9.0f")
+    for i in args.pick_with:
+        if not 0 < i < len(rows):
+            raise SystemExit(f"--pick-with {i}: no column [{i}] (columns 1 to {len(rows) - 1})")
+        both = [(rows[0][pid], rows[i][pid]) for pid in common]
+        print(f"[0] or [{i}], a map a pair kept by:")
+        for by in PICKS:
+            kept = [b if prefers(by, a, b) else a for a, b in both]
+            took = sum(k is b for k, (_, b) in zip(kept, both))
+            print(f"  {by:<28}{statistics.mean(k['mean_error_x100'] for k in kept):9.2f}   ([{i}] on {took} of {len(both)})")
 
+
+PICKS = ("lower distortion", "higher orientation", "lower error (truth)")
+
+
+def prefers(by: str, a: dict, b: dict) -> bool:
+    """Whether the pick `by` (PICKS) keeps row b's map over row a's (a on ties)."""
+    if by == "lower distortion":
+        return b["diagnostics"]["distortion"] < a["diagnostics"]["distortion"]
+    if by == "higher orientation":
+        return b["diagnostics"]["orientation"] > a["diagnostics"]["orientation"]
+    return b["mean_error_x100"] < a["mean_error_x100"]
 
 if __name__ == "__main__":
     main()

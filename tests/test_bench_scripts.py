@@ -187,3 +187,13 @@ def test_turn_vote_runs_every_pair_among_shapes_spread_over_the_split(bench_scri
     chosen = bench_script("turn_vote").clique_pairs(pairs, 4)
     shapes = sorted({s for p in chosen for s in (p.shape1, p.shape2)})
     assert shapes == ["m00", "m03", "m06", "m09"] and len(chosen) == 6  # the ends and even steps between
+
+
+def test_compare_runs_keeps_the_less_distorted_or_better_oriented_map_of_two_variants(bench_script):
+    compare = bench_script("compare_runs")
+    a = {"mean_error_x100": 20.0, "diagnostics": {"distortion": 0.09, "orientation": 0.95}}
+    b = {"mean_error_x100": 3.0, "diagnostics": {"distortion": 0.04, "orientation": 0.90}}
+    assert compare.prefers("lower distortion", a, b) and not compare.prefers("lower distortion", b, a)
+    assert compare.prefers("higher orientation", b, a) and not compare.prefers("higher orientation", a, b)
+    assert compare.prefers("lower error (truth)", a, b)
+    assert not compare.prefers("lower distortion", a, dict(a))  # a tie keeps the reference's map
