@@ -1,13 +1,16 @@
 """Variants of one method pair by pair, from stored runs: the table a choice of defaults is made from.
 
     snk-bench run -d faust --split train --pairs 8 -m snk [--set KEY=VALUE ...] --results RESULTS   # each variant
-    python bench/compare_runs.py --results RESULTS --dataset FAUST_r [--method snk] [--split train] [--reference KEY]
+    python bench/compare_runs.py --results RESULTS [--results results] --dataset FAUST_r [--method snk] [--split train] [--reference KEY]
 
 Every stored run of the method on that dataset and split is a column, labelled by the options in which
-it differs from the reference, column [0]: the run of key KEY (its folder's name), or else the run
-closest to the method's current defaults. Per pair the mean error x100, then over the pairs every run finished the mean, the median,
-the median of the pair ratios to the reference, how many pairs are within 10 % of it (or better), the
-mean seconds a pair (as stored: a timing only where the runs had the machine to themselves) and the
+it differs from the reference, column [0]: the run of key KEY (its folder's name), or else the run of
+the method's current defaults (the key `snk-bench run` would give it), or else the closest to them. `--results` may be given
+more than once (a shipped folder among them): each run is then named by its folder and key, so that a
+rerun of a shipped row on another machine is compared with it pair by pair. Per pair the mean error x100, then over the pairs every run finished the mean, the median,
+the median of the pair ratios to the reference, how many pairs are within 10 % of it (or better), how
+many are lower and higher than it by more than 2 and the standard deviation of the pair differences (what
+another seed or machine moves), the mean seconds a pair (as stored: a timing only where the runs had the machine to themselves) and the
 mean fit iterations.
 
 `--pick-with I` (repeatable) adds what a rule that runs both the reference and column [I] and keeps one
@@ -29,11 +32,31 @@ def label(cfg: dict, ref: dict) -> str:
     return text + ("" if not missing else (" " if text else "") + "(without " + ",".join(sorted(missing)) + ")")
 
 
+def default_key(dataset: str, method: str, split: str) -> str | None:
+    """The run key a run of the method's current defaults gets on this dataset and split (None where
+    the dataset cannot be planned here, e.g. its data are absent)."""
+    import tempfile
+
+    from eval.runner import plan_run
+
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            return plan_run(dataset, method, {}, split=split, out=tmp).rdir.name
+    except Exception:
+        return None
+
+
+def differences(cfg: dict, defaults: dict) -> int:
+    """How many options a run's configuration sets otherwise than the defaults, or lacks (a run stored
+    before an option existed)."""
+    return sum(defaults.get(k) != v for k, v in cfg.items()) + sum(k not in cfg for k in defaults)
+
+
 def main() -> None:
     from eval import store
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--results", required=True)
+    ap.add_argument("--results", required=True, action="append", help="a results or shipped folder (repeatable)")
     ap.add_argument("--dataset", required=True, help="the stored name, e.g. FAUST_r")
     ap.add_argument("--method", default="snk")
     ap.add_argument("--split", default="train")
@@ -41,22 +64,23 @@ def main() -> None:
     ap.add_argument("--pick-with", type=int, action="append", default=[], metavar="I",
                     help="also the per-pair pick between column [0] and column [I] (repeatable)")
     args = ap.parse_args()
-    runs = [r for r in store.read_runs(Path(args.results))
+    runs = [r for folder in args.results for r in store.read_runs(Path(folder))
             if (r.spec.get("dataset"), r.spec.get("method"), r.spec.get("split")) == (args.dataset, args.method, args.split)
             and r.ok]
     if not runs:
-        raise SystemExit(f"no finished {args.method} rows of {args.dataset} ({args.split}) under {args.results}")
+        raise SystemExit(f"no finished {args.method} rows of {args.dataset} ({args.split}) under {', '.join(args.results)}")
+    key = args.reference or default_key(args.dataset, args.method, args.split)
     from eval.matchers import resolve_config
 
     defaults = resolve_config(args.method)
-    runs.sort(key=lambda r: (r.rdir.name != args.reference if args.reference else 0,
-                             sum(defaults.get(k) != v for k, v in r.spec["config"].items()), -len(r.ok), str(r.rdir)))
+    runs.sort(key=lambda r: (r.rdir.name != key, differences(r.spec["config"], defaults), -len(r.ok), str(r.rdir)))
     if args.reference and runs[0].rdir.name != args.reference:
         raise SystemExit(f"no run {args.reference} among them")
     ref = runs[0].spec["config"]
     rows = [{row["pair_id"]: row for row in r.ok} for r in runs]
     for i, r in enumerate(runs):
-        print(f"[{i}] {label(r.spec['config'], ref) if i else 'reference'}  ({r.rdir.name}, {len(r.ok)} pairs)")
+        name = f"{r.rdir.parents[2]}: {r.rdir.name}" if len(args.results) > 1 else r.rdir.name
+        print(f"[{i}] {label(r.spec['config'], ref) if i else 'reference'}  ({name}, {len(r.ok)} pairs)")
     pairs = sorted(set().union(*rows))
     print(f"{'pair':<30}" + "".join(f"{'[' + str(i) + ']':>9}" for i in range(len(runs))))
     for pid in pairs:
@@ -75,6 +99,10 @@ def main() -> None:
     line("median", [statistics.median(e) for e in err])
     line("median pair ratio to [0]", [statistics.median(q) for q in ratios], "9.3f")
     line("pairs within 10 % of [0]", [sum(x <= 1.1 for x in q) for q in ratios], "9d")
+    diffs = [[e - e0 for e, e0 in zip(es, err[0])] for es in err]
+    line("lower than [0] by over 2", [sum(d < -2 for d in ds) for ds in diffs], "9d")
+    line("higher than [0] by over 2", [sum(d > 2 for d in ds) for ds in diffs], "9d")
+    line("sd of the difference to [0]", [statistics.pstdev(ds) for ds in diffs])
     line("seconds a pair", [statistics.mean(r[pid]["timings"]["total_s"] for pid in common) for r in rows], "9.1f")
     line("iterations", [statistics.mean(r[pid]["info"].get("iterations", 0) for pid in common) for r in rows], "9.0f")
     for i in args.pick_with:
