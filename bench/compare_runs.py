@@ -1,7 +1,7 @@
 """Variants of one method pair by pair, from stored runs: the table a choice of defaults is made from.
 
     snk-bench run -d faust --split train --pairs 8 -m snk [--set KEY=VALUE ...] --results RESULTS   # each variant
-    python bench/compare_runs.py --results RESULTS [--results results] --dataset FAUST_r [--method snk] [--split train] [--reference KEY]
+    python bench/compare_runs.py --results RESULTS [--results results] --dataset FAUST_r [--method snk] [--split train] [--reference KEY] [--keys KEY,KEY]
 
 Every stored run of the method on that dataset and split is a column, labelled by the options in which
 it differs from the reference, column [0]: the run of key KEY (its folder's name), or else the run of
@@ -9,8 +9,8 @@ the method's current defaults (the key `snk-bench run` would give it), or else t
 more than once (a shipped folder among them): each run is then named by its folder and key, so that a
 rerun of a shipped row on another machine is compared with it pair by pair. Per pair the mean error x100, then over the pairs every run finished the mean, the median,
 the median of the pair ratios to the reference, how many pairs are within 10 % of it (or better), how
-many are lower and higher than it by more than 2 and the standard deviation of the pair differences (what
-another seed or machine moves), the mean seconds a pair (as stored: a timing only where the runs had the machine to themselves) and the
+many are lower and higher than it by more than 2, the standard deviation of the pair differences and the
+95 % interval of their mean (a paired bootstrap: what another seed or machine moves), the mean seconds a pair (as stored: a timing only where the runs had the machine to themselves) and the
 mean fit iterations.
 
 `--pick-with I` (repeatable) adds what a rule that runs both the reference and column [I] and keeps one
@@ -46,6 +46,15 @@ def default_key(dataset: str, method: str, split: str) -> str | None:
         return None
 
 
+def bootstrap_interval(diffs: list[float], draws: int = 10000, seed: int = 0) -> tuple[float, float]:
+    """The 95 % interval of the mean of paired differences, by resampling the pairs (seeded)."""
+    import numpy as np
+
+    d = np.asarray(diffs, float)
+    means = d[np.random.default_rng(seed).integers(0, len(d), (draws, len(d)))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
 def differences(cfg: dict, defaults: dict) -> int:
     """How many options a run's configuration sets otherwise than the defaults, or lacks (a run stored
     before an option existed)."""
@@ -61,12 +70,13 @@ def main() -> None:
     ap.add_argument("--method", default="snk")
     ap.add_argument("--split", default="train")
     ap.add_argument("--reference", default=None, help="run key (results folder name) of column [0]")
+    ap.add_argument("--keys", default=None, help="only the runs of these keys (comma-separated folder names)")
     ap.add_argument("--pick-with", type=int, action="append", default=[], metavar="I",
                     help="also the per-pair pick between column [0] and column [I] (repeatable)")
     args = ap.parse_args()
     runs = [r for folder in args.results for r in store.read_runs(Path(folder))
             if (r.spec.get("dataset"), r.spec.get("method"), r.spec.get("split")) == (args.dataset, args.method, args.split)
-            and r.ok]
+            and r.ok and (not args.keys or r.rdir.name in args.keys.split(","))]
     if not runs:
         raise SystemExit(f"no finished {args.method} rows of {args.dataset} ({args.split}) under {', '.join(args.results)}")
     key = args.reference or default_key(args.dataset, args.method, args.split)
@@ -103,6 +113,9 @@ def main() -> None:
     line("lower than [0] by over 2", [sum(d < -2 for d in ds) for ds in diffs], "9d")
     line("higher than [0] by over 2", [sum(d > 2 for d in ds) for ds in diffs], "9d")
     line("sd of the difference to [0]", [statistics.pstdev(ds) for ds in diffs])
+    bounds = [bootstrap_interval(ds) for ds in diffs]
+    line("mean diff. to [0], 95 % from", [b[0] for b in bounds])
+    line("                   95 % to", [b[1] for b in bounds])
     line("seconds a pair", [statistics.mean(r[pid]["timings"]["total_s"] for pid in common) for r in rows], "9.1f")
     line("iterations", [statistics.mean(r[pid]["info"].get("iterations", 0) for pid in common) for r in rows], "9.0f")
     for i in args.pick_with:
