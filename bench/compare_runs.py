@@ -1,17 +1,20 @@
 """Variants of one method pair by pair, from stored runs: the table a choice of defaults is made from.
 
     snk-bench run -d faust --split train --pairs 8 -m snk [--set KEY=VALUE ...] --results RESULTS   # each variant
-    python bench/compare_runs.py --results RESULTS [--results results] --dataset FAUST_r [--method snk] [--split train] [--reference KEY] [--keys KEY,KEY]
+    python bench/compare_runs.py --results RESULTS [--results results] --dataset FAUST_r [--method snk] [--split train] [--reference KEY] \
+        [--keys KEY,KEY] [--pick-with I]
 
-Every stored run of the method on that dataset and split is a column, labelled by the options in which
-it differs from the reference, column [0]: the run of key KEY (its folder's name), or else the run of
-the method's current defaults (the key `snk-bench run` would give it), or else the closest to them. `--results` may be given
-more than once (a shipped folder among them): each run is then named by its folder and key, so that a
-rerun of a shipped row on another machine is compared with it pair by pair. Per pair the mean error x100, then over the pairs every run finished the mean, the median,
-the median of the pair ratios to the reference, how many pairs are within 10 % of it (or better), how
-many are lower and higher than it by more than 2, the standard deviation of the pair differences and the
-95 % interval of their mean (a paired bootstrap: what another seed or machine moves), the mean seconds a pair (as stored: a timing only where the runs had the machine to themselves) and the
-mean fit iterations.
+Every stored run of the method on that dataset and split is a column, labelled by the options in which it
+differs from the reference, column [0]: the run of key KEY (its folder's name), or else the run of the
+method's current defaults (the key `snk-bench run` would give it), or else the closest to them.
+`--results` may be given more than once (a shipped folder among them): each run is then named by its
+folder and key, so that a rerun of a shipped row on another machine is compared with it pair by pair. Per
+pair the mean error x100, then over the pairs every run finished the mean, the median, the median of the
+pair ratios to the reference, how many pairs are within 10 % of it (or better), how many are lower and
+higher than it by more than 2, the standard deviation of the pair differences and the 95 % interval of
+their mean (a paired bootstrap: what another seed or machine moves), the mean seconds a pair (as stored:
+a timing only where the runs had the machine to themselves) and the mean fit iterations. `--keys` keeps
+only the runs of those keys.
 
 `--pick-with I` (repeatable) adds what a rule that runs both the reference and column [I] and keeps one
 map per pair would give, without ground truth: the map of lower geodesic distortion, the map of
