@@ -35,6 +35,20 @@ def label(cfg: dict, ref: dict) -> str:
     return text + ("" if not missing else (" " if text else "") + "(without " + ",".join(sorted(missing)) + ")")
 
 
+PICKS = ("lower distortion", "higher orientation", "lower error (truth)")
+CONTEST_PICK_OF = {"lower distortion": "distortion", "higher orientation": "orientation"}
+
+
+def prefers(by: str, a: dict, b: dict) -> bool:
+    """Whether the pick `by` (PICKS) keeps row b's map over row a's (a on ties): the diagnostics' picks
+    are the harness's own contest rule (eval.align.contest_winner), the last one reads the truth."""
+    from eval.align import contest_winner
+
+    if by in CONTEST_PICK_OF:
+        return contest_winner(CONTEST_PICK_OF[by], {}, {"a": a["diagnostics"], "b": b["diagnostics"]}) == "b"
+    return b["mean_error_x100"] < a["mean_error_x100"]
+
+
 def default_key(dataset: str, method: str, split: str) -> str | None:
     """The run key a run of the method's current defaults gets on this dataset and split (None where
     the dataset cannot be planned here, e.g. its data are absent)."""
@@ -131,17 +145,6 @@ def main() -> None:
             took = sum(k is b for k, (_, b) in zip(kept, both))
             print(f"  {by:<28}{statistics.mean(k['mean_error_x100'] for k in kept):9.2f}   ([{i}] on {took} of {len(both)})")
 
-
-PICKS = ("lower distortion", "higher orientation", "lower error (truth)")
-
-
-def prefers(by: str, a: dict, b: dict) -> bool:
-    """Whether the pick `by` (PICKS) keeps row b's map over row a's (a on ties)."""
-    if by == "lower distortion":
-        return b["diagnostics"]["distortion"] < a["diagnostics"]["distortion"]
-    if by == "higher orientation":
-        return b["diagnostics"]["orientation"] > a["diagnostics"]["orientation"]
-    return b["mean_error_x100"] < a["mean_error_x100"]
 
 if __name__ == "__main__":
     main()

@@ -197,7 +197,7 @@ def test_compare_runs_keeps_the_less_distorted_or_better_oriented_map_of_two_var
     assert compare.prefers("higher orientation", b, a) and not compare.prefers("higher orientation", a, b)
     assert compare.prefers("lower error (truth)", a, b)
     assert not compare.prefers("lower distortion", a, dict(a))  # a tie keeps the reference's map
-    # a run stored before an option existed is that much farther from the defaults
     lo, hi = compare.bootstrap_interval([1.0, 2.0, 3.0, 4.0] * 10)
     assert 2.1 < lo < 2.5 < hi < 2.9  # around the mean 2.5, narrower than the spread of the values
+    # a run stored before an option existed is that much farther from the defaults
     assert compare.differences({"k": 30}, {"k": 30, "new": 1}) == 1 and compare.differences({"k": 20}, {"k": 30}) == 1
