@@ -77,7 +77,9 @@ def main():
               help="How --pairs N picks: spread evenly over the protocol's list, or its first N pairs.")
 @click.option("--pair", default=None, help="Evaluate one pair, named as the protocol lists it: A,B.")
 @click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Pairs run in parallel (joblib processes).")
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a method option (repeatable).")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override a method option (repeatable); map_sync=distortion, for any method, weighs each "
+                   "map against its compositions through the run's other shapes once every pair is done.")
 @click.option("--geodesic", type=click.Choice(GEODESIC_SOLVERS), default="heat", show_default=True,
               help="Geodesic solver for the error metric.")
 @click.option("--split", default="test", show_default=True, help="Protocol split (test, or train for tuning).")

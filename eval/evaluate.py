@@ -19,7 +19,7 @@ from .align import (CONTEST_PICK_BEFORE, DEFAULT_POSE_CONTEST, VOTE_PICK, align_
                     with_choice)
 from .diagnostics import map_diagnostics
 from .limits import PairLimitExceeded, PeakRSS
-from .matchers import MatchContext, load_plugins, run_matcher, warm_up
+from .matchers import MatchContext, load_plugins, matcher_config, run_matcher, warm_up
 from .metrics import pair_errors, pair_summary
 from .plan import RunOptions, RunPlan
 from .pose_sync import SYNC_POSE_BEFORE, collection_degrees
@@ -154,8 +154,10 @@ def earlier_outputs(rdir, pair_id: str, method: str, align_info: dict) -> list[d
         X3 = arr.get("X3")
         if X3 is not None and "align_target_rotation" in align_info:  # undo the row's turn to the target's frame
             X3 = X3 @ np.asarray(align_info["align_target_rotation"])
-        return {"run": row.get("config_hash"), "commit": row["versions"].get("snk-bench-commit"), "config": row["config"],
-                "info": {k: v for k, v in fit_info.items() if not k.startswith("align")}, "p2p_21": arr["p2p_21"],
+        return {"run": row.get("config_hash"), "commit": row["versions"].get("snk-bench-commit"),
+                "config": matcher_config(row["config"]),
+                "info": {k: v for k, v in fit_info.items() if not k.startswith("align") and k != "map_sync"},
+                "p2p_21": arr.get("p2p_21_own", arr["p2p_21"]),
                 "C12": arr.get("C12"), "X3": X3, "pose": pose}
 
     outs = [output(info, arrays, hypothesis_pose(info, None))] if "p2p_21" in arrays else []

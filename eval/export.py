@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .map_sync import OWN
 from .pose_sync import collection_degrees
 from .provenance import PACKAGES
 
@@ -80,6 +81,21 @@ def contest_record(info: dict) -> str | None:
     return json.dumps({k: _rounded(info[k]) for k in CONTEST_FIELDS if k in info}, sort_keys=True)
 
 
+def map_sync_record(info: dict) -> str | None:
+    """A synchronised row's choice (eval.map_sync): the kept candidate, how many there were and over how
+    many shapes, the kept and the own map's distortion and the own map's error, as one JSON field; None
+    for a pairwise row."""
+    rec = info.get("map_sync")
+    if not rec:
+        return None
+    if "distortion_kept" in rec:  # a shipped row read back: already in this form
+        return json.dumps(rec, sort_keys=True)
+    return json.dumps(_rounded({"kept": rec["kept"], "candidates": rec["candidates"], "shapes": rec["shapes"],
+                                "distortion_kept": rec["distortion"][rec["kept"]],
+                                "distortion_own": rec["distortion"][OWN],
+                                "own_mean_error_x100": rec["own"]["mean_error_x100"]}), sort_keys=True)
+
+
 def pair_record(run_path: str, row: dict) -> dict:
     """One row as shipped: the figures, the seconds split, memory, diagnostics, seed, commit, processor,
     libraries, pose choice and, for a contested pair, every hypothesis's record (`contest_record`)."""
@@ -93,7 +109,8 @@ def pair_record(run_path: str, row: dict) -> dict:
                 "cpu": (row.get("versions") or {}).get("cpu"),
                 "align_choice": (row.get("info") or {}).get("align_choice"),
                 "libraries": libraries(row.get("versions") or {}),
-                "align_contest": contest_record(row.get("info") or {})})
+                "align_contest": contest_record(row.get("info") or {}),
+                "map_sync": map_sync_record(row.get("info") or {})})
     return rec
 
 
@@ -193,7 +210,8 @@ def _row(rec: dict) -> dict:
     row["diagnostics"] = {k: val(k) for k in DIAGNOSTICS}
     row.update({"peak_rss_mb": val("peak_rss_mb"), "seed": val("seed"),
                 "versions": {"snk-bench-commit": val("commit"), "cpu": val("cpu"), **library_versions(val("libraries"))},
-                "info": {"align_choice": val("align_choice"), **json.loads(val("align_contest") or "{}")}})
+                "info": {"align_choice": val("align_choice"), **json.loads(val("align_contest") or "{}"),
+                         **({"map_sync": json.loads(val("map_sync"))} if val("map_sync") else {})}})
     return row
 
 

@@ -148,6 +148,14 @@ def parse_value(text: str):
 # Options the harness reads beside a matcher's own `align` (eval.align): accepted for any such matcher.
 HARNESS_ALIGN_OPTIONS = ("align_prior", "pose_contest", "contest_pick", "pose_sync", "pose_sync_trust", "pose_sync_contest",
                          "pose_sync_pose")
+# Options of the run that every method takes and no matcher sees: what the harness does with the maps
+# once a run's pairs are done (eval.map_sync).
+HARNESS_RUN_OPTIONS = ("map_sync",)
+
+
+def matcher_config(cfg: dict) -> dict:
+    """The configuration a matcher sees: the run's, less the harness's own run options."""
+    return {k: v for k, v in cfg.items() if k not in HARNESS_RUN_OPTIONS}
 
 
 def resolve_config(name: str, sets: dict | None = None) -> dict:
@@ -155,7 +163,7 @@ def resolve_config(name: str, sets: dict | None = None) -> dict:
     defaults = get_matcher(name)["defaults"]
     cfg = dict(defaults)
     for key, value in (sets or {}).items():
-        if key not in defaults and not (key in HARNESS_ALIGN_OPTIONS and "align" in defaults):  # the harness's
+        if key not in defaults and key not in HARNESS_RUN_OPTIONS and not (key in HARNESS_ALIGN_OPTIONS and "align" in defaults):
             raise KeyError(f"method {name!r} has no option {key!r}; options: {', '.join(sorted(defaults))}")
         cfg[key] = value
     return cfg
@@ -174,7 +182,7 @@ def warm_up(name: str) -> None:
 
 def run_matcher(name: str, shape1, shape2, cfg: dict, ctx: MatchContext | None = None) -> dict:
     """The map of method `name` from shape 2 to shape 1, checked; `ctx` reaches matchers that take it."""
-    matcher = get_matcher(name)
+    matcher, cfg = get_matcher(name), matcher_config(cfg)
     out = matcher["fn"](shape1, shape2, cfg, ctx=ctx) if matcher["takes_ctx"] else matcher["fn"](shape1, shape2, cfg)
     p2p = out.get("p2p_21")
     if p2p is None or len(p2p) != shape2.n:

@@ -3,6 +3,7 @@ results folder, and how to carry it out (RunOptions)."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +15,7 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MODES, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST,
                     VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
+from .map_sync import DEFAULT_MAP_SYNC, MAP_SYNC_RULE, check_map_sync
 from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
                         NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SHARED_AXES_SYNC_POSE, SYNC_CONTEST_BEFORE,
                         SYNC_CONTEST_MODES, SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
@@ -103,6 +105,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
             raise ValueError(f"unknown contest_pick {cfg['contest_pick']!r}; choose from {', '.join(CONTEST_PICK_MODES)}")
         if cfg.get("contest_pick") == VOTE_PICK:
             check_vote(cfg)
+    if check_map_sync(cfg.get("map_sync", DEFAULT_MAP_SYNC)) == DEFAULT_MAP_SYNC:
+        cfg.pop("map_sync", None)  # off is no choice: the run key stays the pairwise run's
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")
@@ -128,11 +132,24 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
             spec["canonical_rule"] = CANONICAL_RULE
     if cfg.get("contest_pick") == VOTE_PICK:
         spec["vote_rule"] = VOTE_RULE
+    if "map_sync" in cfg:
+        spec["map_sync_rule"] = MAP_SYNC_RULE
     helpers = helper_configs(cfg)
     if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
         spec["helpers"] = helpers
+    options = options or RunOptions()
+    if "map_sync" in cfg and options.reuse is None:  # the pairwise run's fits, where it is stored beside
+        own = store.run_dir(store.results_root(out), pairwise_spec(spec))
+        if own.is_dir():
+            options = dataclasses.replace(options, reuse=own)
     return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
-                   store.run_dir(store.results_root(out), spec), spec, notes, options or RunOptions())
+                   store.run_dir(store.results_root(out), spec), spec, notes, options)
+
+
+def pairwise_spec(spec: dict) -> dict:
+    """The specification of the same run without the map synchronisation: the run whose rows it starts from."""
+    return {**{k: v for k, v in spec.items() if k != "map_sync_rule"},
+            "config": {k: v for k, v in spec["config"].items() if k != "map_sync"}}
 
 
 def protocol_sync_pose(entry: dict, cfg: dict, sync_default: str) -> str | None:

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from . import datasets as ds
-from . import pose_sync, store
+from . import map_sync, pose_sync, store
 from .backends import parallel_backend
 from .align import VOTE_PICK, contest_winner
 from .evaluate import evaluate_pair, kept_hypothesis, prepare_shape
@@ -46,6 +46,12 @@ def execute(plan: RunPlan, **changes) -> dict:
                   "until then the contested rows keep their orientation pick", file=sys.stderr)
         else:
             settle_votes(plan, options)
+    if plan.cfg.get("map_sync", map_sync.DEFAULT_MAP_SYNC) != "off":
+        if todo and not {p.id for p in todo} <= store.finished_pairs(plan.rdir, retry_failed=False):
+            print(f"{plan.entry['name']}: the map synchronisation waits for every pair of the run to finish; "
+                  "until then the rows hold their own maps", file=sys.stderr)
+        else:
+            settle_map_sync(plan, options)
     return summarise(plan)
 
 
@@ -77,6 +83,52 @@ def settle_votes(plan: RunPlan, options: RunOptions) -> dict:
     if options.progress:
         print(f"{plan.entry['name']}: half-turn vote over {len(settled['votes'])} of {len(rows)} contests, "
               f"{len(settled['signs'])} shapes: {len(changed)} contests changed side", file=sys.stderr)
+    return out
+
+
+def settle_map_sync(plan: RunPlan, options: RunOptions) -> dict:
+    """`map_sync`: every finished row of the run's folder weighed against its compositions through the
+    folder's other shapes (eval.map_sync), each row rewritten (arrays, then row) with the map it keeps;
+    stored as `map_sync.json`. Run again whenever pairs are added: the rows then follow the folder's pairs
+    as they are. A folder already settled over the same pairs under the same rule is left as it is."""
+    from tqdm.auto import tqdm
+
+    from .evaluate import pair_scorer
+
+    rows = {r["pair_id"]: r for r in store.read_run(plan.rdir, plan.spec).ok}
+    path = plan.rdir / "map_sync.json"
+    done = json.loads(path.read_text()) if path.is_file() else {}
+    if done.get("rule") == map_sync.MAP_SYNC_RULE and done.get("pairs") == sorted(rows) and \
+            all("map_sync" in r.get("info", {}) for r in rows.values()):
+        return done
+    t0 = time.perf_counter()
+    arrays = {pid: store.load_arrays(plan.rdir, pid) for pid in rows}
+    maps = {(r["shape2"], r["shape1"]): np.asarray(arrays[pid].get("p2p_21_own", arrays[pid]["p2p_21"]), dtype=np.int64)
+            for pid, r in rows.items()}
+    names = sorted({s for key in maps for s in key})
+    shapes = {n: ds.load_shape(plan.entry, plan.root, n) for n in names}
+    verts = {n: s.verts for n, s in shapes.items()}
+    by_id = {p.id: p for p in ds.all_pairs(plan.entry, plan.root, plan.spec["split"])[0]}
+    memo: dict = {}
+    kept = {}
+    for pid in tqdm(sorted(rows), desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
+                    disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
+        row, pair = rows[pid], by_id[pid]
+        t1 = time.perf_counter()
+        cands = map_sync.candidates(maps, verts, row["shape2"], row["shape1"], memo)
+        truth = ds.pair_truth(plan.entry, plan.root, pair)
+        errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
+        new_row, new_arrays = map_sync.settled_row(row, arrays[pid], cands, shapes[row["shape1"]], shapes[row["shape2"]],
+                                                   errors, "sym1" in truth, len(names), time.perf_counter() - t1)
+        store.write_pair(plan.rdir, new_row, new_arrays)
+        kept[pid] = new_row["info"]["map_sync"]["kept"]
+    moved = {pid: k for pid, k in kept.items() if k != map_sync.OWN}
+    out = {"rule": map_sync.MAP_SYNC_RULE, "pairs": sorted(rows), "shapes": len(names), "kept": moved,
+           "seconds": time.perf_counter() - t0, "commit": this_commit()}
+    atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
+    if options.progress:
+        print(f"{plan.entry['name']}: map synchronisation over {len(rows)} pairs of {len(names)} shapes: "
+              f"{len(moved)} pairs keep a composition", file=sys.stderr)
     return out
 
 

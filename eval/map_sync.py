@@ -1,0 +1,115 @@
+"""Map synchronisation over a run's pairs (`map_sync`): each pair's map weighed against its compositions
+through the run's other shapes, the least distorted one kept.
+
+A pairwise matcher fails on some pairs (a fit that lands in a wrong solution, a start wrong on part of
+the body) while the same two shapes are matched well through a third one: on a run that holds every
+pair among its shapes, the pair (target t, source s) can also be matched s -> h -> t through every other
+shape h. The candidates are the pair's own map and those compositions; a map the run stores the other
+way round is inverted (each vertex takes the vertex whose image lies nearest to it). The candidate with
+the lowest geodesic distortion (eval.diagnostics, the same check every row stores) is kept. No ground
+truth is involved. Compositions are built from the pairs' own maps, never from kept compositions, so the
+answer does not depend on the order in which pairs are settled; it does depend on which pairs the run
+holds, and a row records how many shapes its candidates came from. Measured in docs/experiments.md
+(section 89).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .diagnostics import geodesic_distortion
+
+MAP_SYNC_MODES = ("off", "distortion")
+DEFAULT_MAP_SYNC = "off"
+MAP_SYNC_RULE = ("each pair's own map against its compositions through every other shape whose two maps the run "
+                 "holds (a map stored the other way round inverted by nearest image); the lowest geodesic "
+                 "distortion is kept, the own map on a tie")
+OWN = "own"  # the name of the pair's own map among the candidates
+
+
+def check_map_sync(mode: str) -> str:
+    """`mode` if it is one of MAP_SYNC_MODES, else a ValueError naming the option."""
+    if mode not in MAP_SYNC_MODES:
+        raise ValueError(f"unknown map_sync {mode!r}; choose from {', '.join(MAP_SYNC_MODES)}")
+    return mode
+
+
+def inverse_map(m_ba: np.ndarray, verts_a: np.ndarray) -> np.ndarray:
+    """a -> b from b -> a (`m_ba`: for each vertex of b, its image in a): for each vertex of a, the vertex
+    of b whose image lies nearest to it (on a's vertices, in the frame they are given in)."""
+    return cKDTree(verts_a[m_ba]).query(verts_a)[1].astype(np.int64)
+
+
+def leg(maps: dict, verts: dict, a: str, b: str, memo: dict | None = None) -> np.ndarray | None:
+    """The map a -> b (for each vertex of a, its image in b) from `maps` {(a, b): index array}, stored
+    or inverted from b -> a (kept in `memo`); None where the run holds neither."""
+    if (a, b) in maps:
+        return maps[(a, b)]
+    if (b, a) not in maps:
+        return None
+    memo = {} if memo is None else memo
+    if (a, b) not in memo:
+        memo[(a, b)] = inverse_map(maps[(b, a)], verts[a])
+    return memo[(a, b)]
+
+
+def candidates(maps: dict, verts: dict, source: str, target: str, memo: dict | None = None) -> dict:
+    """{OWN: the pair's own map, h: the composition source -> h -> target for every other shape h with
+    both legs}: index arrays over the source's vertices into the target."""
+    out = {OWN: maps[(source, target)]}
+    for h in sorted({s for key in maps for s in key} - {source, target}):
+        first, second = leg(maps, verts, source, h, memo), leg(maps, verts, h, target, memo)
+        if first is not None and second is not None:
+            out[h] = second[first]
+    return out
+
+
+def choose(cands: dict, shape1, shape2) -> tuple[str, dict]:
+    """(the kept candidate, {name: geodesic distortion}) for candidate maps of shape 2 onto shape 1 (the
+    `eval.shapes.Shape`s of the pair): the lowest distortion, the own map on a tie."""
+    scores = {name: geodesic_distortion(m, shape1.verts, shape1.faces, shape1.area, shape2.verts, shape2.faces,
+                                        shape2.area) for name, m in cands.items()}
+    best = min(scores.values())
+    return (OWN if scores[OWN] == best else min(scores, key=scores.get)), scores
+
+
+def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, with_sym: bool,
+                shapes: int, seconds_before: float) -> tuple[dict, dict]:
+    """The row and arrays of one pair with its kept candidate: the kept map, its errors, summary and
+    diagnostics; the pair's own map stays as `p2p_21_own`, its fit's other arrays (C12, X3) as they were,
+    and `info["map_sync"]` records the choice, every candidate's distortion, the own map's summary
+    (scored after the choice, for analysis; the choice never reads it) and the seconds it took.
+    `errors` is the pair's scorer (eval.evaluate.pair_scorer); `seconds_before` the step's own time so
+    far (the candidates' maps)."""
+    import time
+
+    from .diagnostics import orientation_score
+    from .metrics import pair_summary
+
+    t0 = time.perf_counter()
+    kept, scores = choose(cands, shape1, shape2)
+    record = row.get("info", {}).get("map_sync", {})
+    own_total = record.get("own_total_s", row.get("timings", {}).get("total_s", 0.0))
+
+    def scored(m):
+        err = errors(m)
+        err_sym = errors(m, sym=True) if with_sym else None
+        return err, err_sym, pair_summary(err, err_sym)
+
+    own_err, own_sym, own_summary = scored(cands[OWN])
+    err, err_sym, summary = (own_err, own_sym, own_summary) if kept == OWN else scored(cands[kept])
+    new_arrays = {**{k: v for k, v in arrays.items() if k not in ("p2p_21", "errors", "errors_sym")},
+                  "p2p_21": np.asarray(cands[kept], dtype=np.int64), "p2p_21_own": np.asarray(cands[OWN], dtype=np.int64),
+                  "errors": err.astype(np.float32)}
+    if err_sym is not None:
+        new_arrays["errors_sym"] = err_sym.astype(np.float32)
+    orientation = orientation_score(cands[kept], shape1.verts, shape1.faces, shape2.verts, shape2.faces)
+    seconds = seconds_before + time.perf_counter() - t0
+    record = {"rule": MAP_SYNC_RULE, "kept": kept, "distortion": scores, "shapes": shapes, "candidates": len(cands),
+              "own": own_summary, "own_diagnostics": record.get("own_diagnostics", row.get("diagnostics")),
+              "own_total_s": own_total, "seconds": seconds}
+    timings = {**row.get("timings", {}), "map_sync_s": seconds, "total_s": own_total + seconds}
+    new_row = {**row, **summary, "timings": timings, "info": {**row.get("info", {}), "map_sync": record},
+               "diagnostics": {"orientation": orientation, "distortion": scores[kept], "seconds": seconds}}
+    return new_row, new_arrays
