@@ -76,12 +76,12 @@ def choose(cands: dict, shape1, shape2) -> tuple[str, dict]:
 
 def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, with_sym: bool,
                 shapes: int, seconds_before: float) -> tuple[dict, dict]:
-    """The row and arrays of one pair with its kept candidate: the kept map, its errors, summary and
-    diagnostics; the pair's own map stays as `p2p_21_own`, its fit's other arrays (C12, X3) as they were,
-    and `info["map_sync"]` records the choice, every candidate's distortion, the own map's summary
-    (scored after the choice, for analysis; the choice never reads it) and the seconds it took.
-    `errors` is the pair's scorer (eval.evaluate.pair_scorer); `seconds_before` the step's own time so
-    far (the candidates' maps)."""
+    """The pairwise run's row and arrays of one pair with its kept candidate: the kept map, its errors,
+    summary and diagnostics; the pair's own map stays as `p2p_21_own`, its fit's other arrays (C12, X3)
+    as they were, and `info["map_sync"]` records the choice, every candidate's distortion, the own map's
+    summary and diagnostics (scored after the choice, for analysis; the choice never reads them) and the
+    seconds the step took for the pair, which count in its `total_s`. `errors` is the pair's scorer
+    (eval.evaluate.pair_scorer); `seconds_before` the step's time before this call (the candidates' maps)."""
     import time
 
     from .diagnostics import orientation_score
@@ -89,8 +89,7 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
 
     t0 = time.perf_counter()
     kept, scores = choose(cands, shape1, shape2)
-    record = row.get("info", {}).get("map_sync", {})
-    own_total = record.get("own_total_s", row.get("timings", {}).get("total_s", 0.0))
+    own_total = row.get("timings", {}).get("total_s", 0.0)
 
     def scored(m):
         err = errors(m)
@@ -107,7 +106,7 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     orientation = orientation_score(cands[kept], shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     seconds = seconds_before + time.perf_counter() - t0
     record = {"rule": MAP_SYNC_RULE, "kept": kept, "distortion": scores, "shapes": shapes, "candidates": len(cands),
-              "own": own_summary, "own_diagnostics": record.get("own_diagnostics", row.get("diagnostics")),
+              "own": own_summary, "own_diagnostics": row.get("diagnostics"),
               "own_total_s": own_total, "seconds": seconds}
     timings = {**row.get("timings", {}), "map_sync_s": seconds, "total_s": own_total + seconds}
     new_row = {**row, **summary, "timings": timings, "info": {**row.get("info", {}), "map_sync": record},

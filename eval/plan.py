@@ -137,19 +137,17 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     helpers = helper_configs(cfg)
     if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
         spec["helpers"] = helpers
-    options = options or RunOptions()
-    if "map_sync" in cfg and options.reuse is None:  # the pairwise run's fits, where it is stored beside
-        own = store.run_dir(store.results_root(out), pairwise_spec(spec))
-        if own.is_dir():
-            options = dataclasses.replace(options, reuse=own)
     return RunPlan(entry, root, method, cfg, geodesic, chosen, len(all_p),
-                   store.run_dir(store.results_root(out), spec), spec, notes, options)
+                   store.run_dir(store.results_root(out), spec), spec, notes, options or RunOptions())
 
 
-def pairwise_spec(spec: dict) -> dict:
-    """The specification of the same run without the map synchronisation: the run whose rows it starts from."""
-    return {**{k: v for k, v in spec.items() if k != "map_sync_rule"},
-            "config": {k: v for k, v in spec["config"].items() if k != "map_sync"}}
+def pairwise_plan(plan: RunPlan) -> RunPlan:
+    """The same run without the map synchronisation (eval.map_sync): the run whose rows it settles, in
+    the same results folder."""
+    spec = {**{k: v for k, v in plan.spec.items() if k != "map_sync_rule"},
+            "config": {k: v for k, v in plan.spec["config"].items() if k != "map_sync"}}
+    cfg = {k: v for k, v in plan.cfg.items() if k != "map_sync"}
+    return dataclasses.replace(plan, cfg=cfg, spec=spec, rdir=store.run_dir(plan.rdir.parents[2], spec))
 
 
 def protocol_sync_pose(entry: dict, cfg: dict, sync_default: str) -> str | None:

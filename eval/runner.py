@@ -20,7 +20,7 @@ from .align import VOTE_PICK, contest_winner
 from .evaluate import evaluate_pair, kept_hypothesis, prepare_shape
 from .io import atomic_write_text
 from .metrics import summarise_run
-from .plan import RunOptions, RunPlan, plan_run
+from .plan import RunOptions, RunPlan, pairwise_plan, plan_run
 from .provenance import this_commit
 
 __all__ = ["RunOptions", "RunPlan", "execute", "plan_run", "summarise"]
@@ -30,8 +30,20 @@ def execute(plan: RunPlan, **changes) -> dict:
     """Run every unfinished pair of the plan, then summarise all of its stored rows.
 
     Keyword arguments change fields of the plan's RunOptions for this call (`progress=False`, `jobs=2`).
+    A plan with `map_sync` runs its pairwise run (the same options without it, in the same results
+    folder), then settles that run's rows into its own folder (settle_map_sync).
     """
     options = dataclasses.replace(plan.options, **changes)
+    if "map_sync" in plan.cfg:
+        own = pairwise_plan(plan)
+        execute(own, **changes)
+        store.write_spec(plan.rdir, plan.spec)
+        finished = store.finished_pairs(own.rdir, retry_failed=False)
+        if not {p.id for p in plan.pairs} <= finished:
+            print(f"{plan.entry['name']}: the map synchronisation waits for every pair of the run to finish", file=sys.stderr)
+        else:
+            settle_map_sync(plan, own, options)
+        return summarise(plan)
     store.write_spec(plan.rdir, plan.spec)
     done = store.finished_pairs(plan.rdir, options.retry_failed)
     todo = [p for p in plan.pairs if p.id not in done]
@@ -46,12 +58,6 @@ def execute(plan: RunPlan, **changes) -> dict:
                   "until then the contested rows keep their orientation pick", file=sys.stderr)
         else:
             settle_votes(plan, options)
-    if plan.cfg.get("map_sync", map_sync.DEFAULT_MAP_SYNC) != "off":
-        if todo and not {p.id for p in todo} <= store.finished_pairs(plan.rdir, retry_failed=False):
-            print(f"{plan.entry['name']}: the map synchronisation waits for every pair of the run to finish; "
-                  "until then the rows hold their own maps", file=sys.stderr)
-        else:
-            settle_map_sync(plan, options)
     return summarise(plan)
 
 
@@ -86,49 +92,52 @@ def settle_votes(plan: RunPlan, options: RunOptions) -> dict:
     return out
 
 
-def settle_map_sync(plan: RunPlan, options: RunOptions) -> dict:
-    """`map_sync`: every finished row of the run's folder weighed against its compositions through the
-    folder's other shapes (eval.map_sync), each row rewritten (arrays, then row) with the map it keeps;
-    stored as `map_sync.json`. Run again whenever pairs are added: the rows then follow the folder's pairs
-    as they are. A folder already settled over the same pairs under the same rule is left as it is."""
+def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
+    """`map_sync`: each pair of the plan, from its row in the pairwise run `own`, weighed against its
+    compositions through the other shapes of every finished row there (eval.map_sync), and stored in the
+    plan's folder with the map it keeps (arrays, then row); the legs are listed in `map_sync.json`. A
+    folder already settled from the same legs under the same rule is left as it is."""
     from tqdm.auto import tqdm
 
     from .evaluate import pair_scorer
 
-    rows = {r["pair_id"]: r for r in store.read_run(plan.rdir, plan.spec).ok}
+    legs = {r["pair_id"]: r for r in store.read_run(own.rdir, own.spec).ok}
+    todo = [p for p in plan.pairs if p.id in legs]
     path = plan.rdir / "map_sync.json"
     done = json.loads(path.read_text()) if path.is_file() else {}
-    if done.get("rule") == map_sync.MAP_SYNC_RULE and done.get("pairs") == sorted(rows) and \
-            all("map_sync" in r.get("info", {}) for r in rows.values()):
+    settled = {r["pair_id"] for r in store.read_run(plan.rdir, plan.spec).ok}
+    if done.get("rule") == map_sync.MAP_SYNC_RULE and done.get("legs") == sorted(legs) and \
+            {p.id for p in todo} <= settled:
         return done
     t0 = time.perf_counter()
-    arrays = {pid: store.load_arrays(plan.rdir, pid) for pid in rows}
-    maps = {(r["shape2"], r["shape1"]): np.asarray(arrays[pid].get("p2p_21_own", arrays[pid]["p2p_21"]), dtype=np.int64)
-            for pid, r in rows.items()}
+    arrays = {pid: store.load_arrays(own.rdir, pid) for pid in legs}
+    maps = {(r["shape2"], r["shape1"]): np.asarray(arrays[pid]["p2p_21"], dtype=np.int64) for pid, r in legs.items()}
     names = sorted({s for key in maps for s in key})
     shapes = {n: ds.load_shape(plan.entry, plan.root, n) for n in names}
     verts = {n: s.verts for n, s in shapes.items()}
-    by_id = {p.id: p for p in ds.all_pairs(plan.entry, plan.root, plan.spec["split"])[0]}
     memo: dict = {}
     kept = {}
-    for pid in tqdm(sorted(rows), desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
-                    disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
-        row, pair = rows[pid], by_id[pid]
+    key = store.run_key(plan.spec)
+    for pair in tqdm(todo, desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
+                     disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
+        row = {**legs[pair.id], "config": plan.cfg, "config_hash": key}
         t1 = time.perf_counter()
         cands = map_sync.candidates(maps, verts, row["shape2"], row["shape1"], memo)
         truth = ds.pair_truth(plan.entry, plan.root, pair)
         errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
-        new_row, new_arrays = map_sync.settled_row(row, arrays[pid], cands, shapes[row["shape1"]], shapes[row["shape2"]],
-                                                   errors, "sym1" in truth, len(names), time.perf_counter() - t1)
+        new_row, new_arrays = map_sync.settled_row(row, arrays[pair.id], cands, shapes[row["shape1"]],
+                                                   shapes[row["shape2"]], errors, "sym1" in truth, len(names),
+                                                   time.perf_counter() - t1)
+        new_row["info"]["map_sync"]["commit"] = plan.commit
         store.write_pair(plan.rdir, new_row, new_arrays)
-        kept[pid] = new_row["info"]["map_sync"]["kept"]
+        kept[pair.id] = new_row["info"]["map_sync"]["kept"]
     moved = {pid: k for pid, k in kept.items() if k != map_sync.OWN}
-    out = {"rule": map_sync.MAP_SYNC_RULE, "pairs": sorted(rows), "shapes": len(names), "kept": moved,
-           "seconds": time.perf_counter() - t0, "commit": this_commit()}
+    out = {"rule": map_sync.MAP_SYNC_RULE, "pairwise_run": own.rdir.name, "legs": sorted(legs), "shapes": len(names),
+           "kept": moved, "seconds": time.perf_counter() - t0, "commit": this_commit()}
     atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
     if options.progress:
-        print(f"{plan.entry['name']}: map synchronisation over {len(rows)} pairs of {len(names)} shapes: "
-              f"{len(moved)} pairs keep a composition", file=sys.stderr)
+        print(f"{plan.entry['name']}: map synchronisation of {len(todo)} pairs through {len(names)} shapes: "
+              f"{len(moved)} keep a composition", file=sys.stderr)
     return out
 
 

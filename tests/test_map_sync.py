@@ -62,20 +62,18 @@ def test_a_right_map_is_kept_on_a_tie():
 
 
 def test_a_run_keeps_the_least_distorted_map_and_records_it(tmp_path):
-    """nn-xyz on the built-in set: the synchronised run has its own key and starts from the pairwise run's
-    rows, every row records its candidates
+    """nn-xyz on the built-in set: the synchronised run has its own key and settles the pairwise run's
+    rows, which it runs first in their own folder; every row records its candidates
     and the choice, the kept map is the least distorted, the own map's summary is the pairwise run's row,
     and the mean falls where compositions are kept; a second run leaves the rows as they are."""
     from eval.runner import execute, plan_run
     from eval.store import read_run
 
-    pairwise = plan_run("synthetic", "nn-xyz", out=tmp_path)
-    execute(pairwise, progress=False)
     plan = plan_run("synthetic", "nn-xyz", sets={"map_sync": "distortion"}, out=tmp_path)
+    pairwise = plan_run("synthetic", "nn-xyz", out=tmp_path)
     assert plan.rdir != pairwise.rdir and plan.spec["map_sync_rule"]
-    assert plan.options.reuse == pairwise.rdir  # the pairwise run's fits are read, not redone
     assert plan_run("synthetic", "nn-xyz", sets={"map_sync": "off"}, out=tmp_path).rdir == pairwise.rdir
-    execute(plan, progress=False)
+    execute(plan, progress=False)  # runs the pairwise run first, in its own folder
     own = {r["pair_id"]: r for r in read_run(pairwise.rdir).ok}
     rows = {r["pair_id"]: r for r in read_run(plan.rdir).ok}
     assert set(rows) == set(own) and len(rows) == 15
@@ -90,10 +88,10 @@ def test_a_run_keeps_the_least_distorted_map_and_records_it(tmp_path):
     mean_own = np.mean([r["mean_error_x100"] for r in own.values()])
     assert moved >= 1 and mean < mean_own
     before = (plan.rdir / "map_sync.json").read_text()
-    stamps = {p.name: p.stat().st_mtime_ns for p in (plan.rdir / "pairs").glob("*.json")}
+    stamps = {str(p): p.stat().st_mtime_ns for d in (plan.rdir, pairwise.rdir) for p in (d / "pairs").glob("*.json")}
     execute(plan_run("synthetic", "nn-xyz", sets={"map_sync": "distortion"}, out=tmp_path), progress=False)
     assert (plan.rdir / "map_sync.json").read_text() == before
-    assert stamps == {p.name: p.stat().st_mtime_ns for p in (plan.rdir / "pairs").glob("*.json")}
+    assert stamps == {str(p): p.stat().st_mtime_ns for d in (plan.rdir, pairwise.rdir) for p in (d / "pairs").glob("*.json")}
     assert json.loads(before)["kept"] == {pid: r["info"]["map_sync"]["kept"] for pid, r in rows.items()
                                          if r["info"]["map_sync"]["kept"] != OWN}
     # shipped, each row keeps its choice and the own map's error
