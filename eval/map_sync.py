@@ -6,8 +6,9 @@ the body) while the same two shapes are matched well through a third one: on a r
 pair among its shapes, the pair (target t, source s) can also be matched s -> h -> t through every other
 shape h. The candidates are the pair's own map and those compositions; a map the run stores the other
 way round is inverted (each vertex takes the vertex whose image lies nearest to it). The candidate with
-the lowest geodesic distortion (eval.diagnostics, the same check every row stores) is kept. No ground
-truth is involved. Compositions are built from the pairs' own maps, never from kept compositions, so the
+the lowest geodesic distortion (eval.diagnostics, the same check every row stores) is kept, and a kept
+composition, which carries the errors of both of its maps, is refined by the `zoomout` matcher's
+ZoomOut (as SNK's output is). No ground truth is involved. Compositions are built from the pairs' own maps, never from kept compositions, so the
 answer does not depend on the order in which pairs are settled; it does depend on which pairs the run
 holds, and a row records how many shapes its candidates came from. Measured in docs/experiments.md
 (section 89).
@@ -22,9 +23,11 @@ from .diagnostics import geodesic_distortion
 
 MAP_SYNC_MODES = ("off", "distortion")
 DEFAULT_MAP_SYNC = "off"
+REFINE = {"k_init": 30, "k_final": 128, "samples": 2000}  # the `zoomout` matcher's ZoomOut (baselines.matchers)
 MAP_SYNC_RULE = ("each pair's own map against its compositions through every other shape whose two maps the run "
                  "holds (a map stored the other way round inverted by nearest image); the lowest geodesic "
-                 "distortion is kept, the own map on a tie")
+                 "distortion is kept, the own map on a tie; a kept composition is refined by ZoomOut "
+                 f"{REFINE['k_init']} -> {REFINE['k_final']} on {REFINE['samples']} samples a shape")
 OWN = "own"  # the name of the pair's own map among the candidates
 
 
@@ -74,14 +77,26 @@ def choose(cands: dict, shape1, shape2) -> tuple[str, dict]:
     return (OWN if scores[OWN] == best else min(scores, key=scores.get)), scores
 
 
+def refined(p2p_21: np.ndarray, shape1, shape2) -> np.ndarray:
+    """A map of shape 2 onto shape 1 after the `zoomout` matcher's ZoomOut (REFINE)."""
+    from baselines.fmaps import p2p_to_fm, zoomout, zoomout_samples
+
+    k0, k = REFINE["k_init"], REFINE["k_final"]
+    _, evecs1, _ = shape1.spectral(k)
+    _, evecs2, mass2 = shape2.spectral(k)
+    C12 = p2p_to_fm(p2p_21, evecs1[:, :k0], evecs2[:, :k0], mass2)
+    return zoomout(C12, evecs1, evecs2, mass2, k_final=k, samples=zoomout_samples(shape1, shape2, REFINE["samples"]))[1]
+
+
 def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, with_sym: bool,
                 shapes: int, seconds_before: float) -> tuple[dict, dict]:
-    """The pairwise run's row and arrays of one pair with its kept candidate: the kept map, its errors,
-    summary and diagnostics; the pair's own map stays as `p2p_21_own`, its fit's other arrays (C12, X3)
-    as they were, and `info["map_sync"]` records the choice, every candidate's distortion, the own map's
-    summary and diagnostics (scored after the choice, for analysis; the choice never reads them) and the
-    seconds the step took for the pair, which count in its `total_s`. `errors` is the pair's scorer
-    (eval.evaluate.pair_scorer); `seconds_before` the step's time before this call (the candidates' maps)."""
+    """The pairwise run's row and arrays of one pair with its kept candidate (a composition after its
+    refinement): its map, errors, summary and diagnostics. The own map stays as `p2p_21_own` and the
+    fit's other arrays (C12, X3) as they were; `info["map_sync"]` records the choice, every candidate's
+    distortion, the own map's summary and diagnostics (scored after the choice, for analysis; the
+    choice never reads them) and the step's seconds for the pair, which count in its `total_s`.
+    `errors` is the pair's scorer (eval.evaluate.pair_scorer); `seconds_before` the step's time before
+    this call (the candidates' maps)."""
     import time
 
     from .diagnostics import orientation_score
@@ -97,18 +112,23 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
         return err, err_sym, pair_summary(err, err_sym)
 
     own_err, own_sym, own_summary = scored(cands[OWN])
-    err, err_sym, summary = (own_err, own_sym, own_summary) if kept == OWN else scored(cands[kept])
+    final, distortion = cands[OWN], scores[OWN]
+    if kept != OWN:
+        final = refined(cands[kept], shape1, shape2)
+        distortion = geodesic_distortion(final, shape1.verts, shape1.faces, shape1.area, shape2.verts, shape2.faces,
+                                         shape2.area)
+    err, err_sym, summary = (own_err, own_sym, own_summary) if kept == OWN else scored(final)
     new_arrays = {**{k: v for k, v in arrays.items() if k not in ("p2p_21", "errors", "errors_sym")},
-                  "p2p_21": np.asarray(cands[kept], dtype=np.int64), "p2p_21_own": np.asarray(cands[OWN], dtype=np.int64),
+                  "p2p_21": np.asarray(final, dtype=np.int64), "p2p_21_own": np.asarray(cands[OWN], dtype=np.int64),
                   "errors": err.astype(np.float32)}
     if err_sym is not None:
         new_arrays["errors_sym"] = err_sym.astype(np.float32)
-    orientation = orientation_score(cands[kept], shape1.verts, shape1.faces, shape2.verts, shape2.faces)
+    orientation = orientation_score(final, shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     seconds = seconds_before + time.perf_counter() - t0
     record = {"rule": MAP_SYNC_RULE, "kept": kept, "distortion": scores, "shapes": shapes, "candidates": len(cands),
               "own": own_summary, "own_diagnostics": row.get("diagnostics"),
               "own_total_s": own_total, "seconds": seconds}
     timings = {**row.get("timings", {}), "map_sync_s": seconds, "total_s": own_total + seconds}
     new_row = {**row, **summary, "timings": timings, "info": {**row.get("info", {}), "map_sync": record},
-               "diagnostics": {"orientation": orientation, "distortion": scores[kept], "seconds": seconds}}
+               "diagnostics": {"orientation": orientation, "distortion": distortion, "seconds": seconds}}
     return new_row, new_arrays

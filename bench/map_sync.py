@@ -1,0 +1,68 @@
+"""How well does the map synchronisation (`map_sync`, eval.map_sync) choose? For a synchronised run:
+the pairwise run's mean, the synchronised mean, the mean of the best candidate of each pair (the lowest
+error among the own map and its compositions: needs the truth), and the pairs it mends (over 5 before,
+within after) and breaks.
+
+    SNK_BENCH_DATA=DATA python bench/map_sync.py --results RESULTS --dataset faust --method snk [--split train] [--set KEY=VALUE ...]
+
+The run is the one `snk-bench run -d D -m M --set map_sync=distortion [--set ...]` stores. Reading the
+best candidate's error chooses nothing: the step never reads the truth, and the best candidate only says
+how much room the choice leaves.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+
+def main() -> None:
+    from eval import datasets as ds
+    from eval.cli import parse_sets
+    from eval.evaluate import pair_scorer
+    from eval.map_sync import OWN, candidates
+    from eval.plan import pairwise_plan
+    from eval.runner import plan_run
+    from eval.store import load_arrays, read_run
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", required=True)
+    ap.add_argument("--dataset", required=True)
+    ap.add_argument("--method", default="snk")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args()
+    plan = plan_run(args.dataset, args.method, {**parse_sets(args.sets), "map_sync": "distortion"},
+                    out=args.results, split=args.split)
+    own = pairwise_plan(plan)
+    rows = {r["pair_id"]: r for r in read_run(plan.rdir).ok}
+    legs = {r["pair_id"]: r for r in read_run(own.rdir).ok}
+    if not rows:
+        raise SystemExit(f"{plan.rdir}: no synchronised rows; run snk-bench run ... --set map_sync=distortion first")
+    maps = {(r["shape2"], r["shape1"]): load_arrays(own.rdir, pid)["p2p_21"].astype(np.int64) for pid, r in legs.items()}
+    shapes = {n: ds.load_shape(plan.entry, plan.root, n) for n in sorted({s for k in maps for s in k})}
+    verts, memo = {n: s.verts for n, s in shapes.items()}, {}
+    by_id = {p.id: p for p in ds.all_pairs(plan.entry, plan.root, args.split)[0]}
+    own_err, kept_err, best_err = [], [], []
+    for pid, r in sorted(rows.items()):
+        pair = by_id[pid]
+        errors = pair_scorer(plan.entry, plan.root, pair, shapes[r["shape1"]], ds.pair_truth(plan.entry, plan.root, pair),
+                             plan.geodesic)
+        cands = candidates(maps, verts, r["shape2"], r["shape1"], memo)
+        own_err.append(r["info"]["map_sync"]["own"]["mean_error_x100"])
+        kept_err.append(r["mean_error_x100"])
+        best_err.append(min(100 * errors(m).mean() for m in cands.values()))
+    own_err, kept_err, best_err = map(np.asarray, (own_err, kept_err, best_err))
+    moved = sum(r["info"]["map_sync"]["kept"] != OWN for r in rows.values())
+    print(f"{plan.entry['name']} {args.split}, {len(rows)} pairs over {len(shapes)} shapes, {args.method}: mean x100 "
+          "(median pair, pairs over 5)")
+    for label, v in (("pairwise", own_err), ("map_sync=distortion", kept_err), ("best candidate (truth)", best_err)):
+        print(f"  {label:<24} {v.mean():6.2f} ({np.median(v):5.2f}, {int((v > 5).sum())})")
+    print(f"  compositions kept on {moved} pairs; mended {int(((own_err > 5) & (kept_err <= 5)).sum())}, "
+          f"broken {int(((own_err <= 5) & (kept_err > 5)).sum())}; "
+          f"lower by over 1 on {int((kept_err < own_err - 1).sum())}, higher by over 1 on {int((kept_err > own_err + 1).sum())}")
+
+
+if __name__ == "__main__":
+    main()
