@@ -3,16 +3,21 @@ the pairwise run's mean, the synchronised mean, the mean of the best candidate o
 error among the own map and its compositions: needs the truth), and the pairs it mends (over 5 before,
 within after) and breaks.
 
-    SNK_BENCH_DATA=DATA python bench/map_sync.py --results RESULTS --dataset faust --method snk [--split train] [--set KEY=VALUE ...]
+    SNK_BENCH_DATA=DATA python bench/map_sync.py --results RESULTS --dataset faust --method snk [--split train] \
+        [--shapes K [--jobs J]] [--set KEY=VALUE ...]
 
-The run is the one `snk-bench run -d D -m M --set map_sync=distortion [--set ...]` stores. Reading the
-best candidate's error chooses nothing: the step never reads the truth, and the best candidate only says
-how much room the choice leaves.
+The run is the one `snk-bench run -d D -m M --set map_sync=distortion [--set ...]` stores. `--shapes K`
+first runs it (the pairwise run, then the step) on every pair among K shapes spread over the split (a
+training clique: a spread sample of pairs would give the step few compositions), and reads off those
+pairs. Reading the best candidate's error chooses nothing: the step never reads the truth, and the best
+candidate only says how much room the choice leaves.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -23,7 +28,7 @@ def main() -> None:
     from eval.evaluate import pair_scorer
     from eval.map_sync import OWN, candidates
     from eval.plan import pairwise_plan
-    from eval.runner import plan_run
+    from eval.runner import execute, plan_run
     from eval.store import load_arrays, read_run
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -32,11 +37,20 @@ def main() -> None:
     ap.add_argument("--method", default="snk")
     ap.add_argument("--split", default="test")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--shapes", type=int, default=None, help="run every pair among this many spread shapes first")
+    ap.add_argument("--jobs", type=int, default=1)
     args = ap.parse_args()
     plan = plan_run(args.dataset, args.method, {**parse_sets(args.sets), "map_sync": "distortion"},
                     out=args.results, split=args.split)
+    if args.shapes:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from turn_vote import clique_pairs
+
+        plan.pairs = clique_pairs(plan.pairs, args.shapes)
+        execute(plan, jobs=args.jobs)
     own = pairwise_plan(plan)
-    rows = {r["pair_id"]: r for r in read_run(plan.rdir).ok}
+    chosen = {p.id for p in plan.pairs}
+    rows = {r["pair_id"]: r for r in read_run(plan.rdir).ok if r["pair_id"] in chosen}
     legs = {r["pair_id"]: r for r in read_run(own.rdir).ok}
     if not rows:
         raise SystemExit(f"{plan.rdir}: no synchronised rows; run snk-bench run ... --set map_sync=distortion first")

@@ -43,6 +43,7 @@ truth) used the ground truth for the pose.
     snk-bench run -d shrec19 -m snk --set pose_contest=turns --jobs 2 --results RESULTS   # the half-turn contest row
     snk-bench run -d shrec19 -m snk --set pose_contest=turns --set contest_pick=vote --jobs 2 --results RESULTS \\
         --reuse RESULTS/SHREC19_r_rebuilt/snk/KEY   # the vote row; KEY: the contest row's folder (it refits only what that run passed over)
+    snk-bench run -d D -m snk --set map_sync=distortion --jobs 2 --results RESULTS   # the synchronised rows: the zero-shot run, then the step over it
     snk-bench export --results RESULTS -o results --split test [--add]
     snk-bench run ... --skip-shipped results && snk-bench export ... --add --merge   # a run continued on a fresh machine
     bash bench/snk_ablations.sh RESULTS 2 20 -- --set align=oracle           # the ablation table, FAUST_r and SMAL_r
