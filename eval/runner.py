@@ -16,6 +16,7 @@ import numpy as np
 from . import datasets as ds
 from . import map_sync, pose_sync, store
 from .backends import parallel_backend
+from .cache import content_key
 from .align import VOTE_PICK, contest_winner
 from .evaluate import evaluate_pair, kept_hypothesis, prepare_shape
 from .io import atomic_write_text
@@ -96,19 +97,19 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     """`map_sync`: each pair of the plan, from its row in the pairwise run `own`, weighed against its
     compositions through the other shapes of every finished row there (eval.map_sync), and stored in the
     plan's folder with the map it keeps (arrays, then row); the legs are listed in `map_sync.json`. A
-    folder already settled from the same legs under the same rule is left as it is."""
+    pair already settled from the same legs under the same rule is left as it is, so an interrupted
+    step resumes; a leg added to the pairwise run settles every pair again."""
     from tqdm.auto import tqdm
 
     from .evaluate import pair_scorer
 
     legs = {r["pair_id"]: r for r in store.read_run(own.rdir, own.spec).ok}
-    todo = [p for p in plan.pairs if p.id in legs]
+    legs_key = content_key(extra=map_sync.MAP_SYNC_RULE + "\n" + "\n".join(sorted(legs)))
     path = plan.rdir / "map_sync.json"
-    done = json.loads(path.read_text()) if path.is_file() else {}
-    settled = {r["pair_id"] for r in store.read_run(plan.rdir, plan.spec).ok}
-    if done.get("rule") == map_sync.MAP_SYNC_RULE and done.get("legs") == sorted(legs) and \
-            {p.id for p in todo} <= settled:
-        return done
+    settled = {r["pair_id"]: r["info"]["map_sync"].get("legs_key") for r in store.read_run(plan.rdir, plan.spec).ok}
+    todo = [p for p in plan.pairs if p.id in legs and settled.get(p.id) != legs_key]  # an interrupted step resumes
+    if not todo and path.is_file():
+        return json.loads(path.read_text())
     t0 = time.perf_counter()
     arrays = {pid: store.load_arrays(own.rdir, pid) for pid in legs}
     maps = {(r["shape2"], r["shape1"]): np.asarray(arrays[pid]["p2p_21"], dtype=np.int64) for pid, r in legs.items()}
@@ -116,7 +117,6 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     shapes = {n: ds.load_shape(plan.entry, plan.root, n) for n in names}
     verts = {n: s.verts for n, s in shapes.items()}
     memo: dict = {}
-    kept = {}
     key = store.run_key(plan.spec)
     for pair in tqdm(todo, desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
                      disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
@@ -128,16 +128,16 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
         new_row, new_arrays = map_sync.settled_row(row, arrays[pair.id], cands, shapes[row["shape1"]],
                                                    shapes[row["shape2"]], errors, "sym1" in truth, len(names),
                                                    time.perf_counter() - t1)
-        new_row["info"]["map_sync"]["commit"] = plan.commit
+        new_row["info"]["map_sync"].update(commit=plan.commit, legs_key=legs_key)
         store.write_pair(plan.rdir, new_row, new_arrays)
-        kept[pair.id] = new_row["info"]["map_sync"]["kept"]
-    moved = {pid: k for pid, k in kept.items() if k != map_sync.OWN}
-    out = {"rule": map_sync.MAP_SYNC_RULE, "pairwise_run": own.rdir.name, "legs": sorted(legs), "shapes": len(names),
-           "kept": moved, "seconds": time.perf_counter() - t0, "commit": this_commit()}
+    rows = {r["pair_id"]: r["info"]["map_sync"] for r in store.read_run(plan.rdir, plan.spec).ok}
+    moved = {pid: rec["kept"] for pid, rec in sorted(rows.items()) if rec["kept"] != map_sync.OWN}
+    out = {"rule": map_sync.MAP_SYNC_RULE, "pairwise_run": own.rdir.name, "legs": sorted(legs), "legs_key": legs_key,
+           "shapes": len(names), "kept": moved, "seconds": time.perf_counter() - t0, "commit": this_commit()}
     atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
     if options.progress:
         print(f"{plan.entry['name']}: map synchronisation of {len(todo)} pairs through {len(names)} shapes: "
-              f"{len(moved)} keep a composition", file=sys.stderr)
+              f"{len(moved)} of the run's {len(rows)} keep a composition", file=sys.stderr)
     return out
 
 

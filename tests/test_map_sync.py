@@ -94,6 +94,14 @@ def test_a_run_keeps_the_least_distorted_map_and_records_it(tmp_path):
     assert stamps == {str(p): p.stat().st_mtime_ns for d in (plan.rdir, pairwise.rdir) for p in (d / "pairs").glob("*.json")}
     assert json.loads(before)["kept"] == {pid: r["info"]["map_sync"]["kept"] for pid, r in rows.items()
                                          if r["info"]["map_sync"]["kept"] != OWN}
+    # a step interrupted after all but one pair settles that pair alone
+    lost = sorted(rows)[3]
+    (plan.rdir / "map_sync.json").unlink()
+    (plan.rdir / "pairs" / f"{lost}.json").unlink()
+    execute(plan_run("synthetic", "nn-xyz", sets={"map_sync": "distortion"}, out=tmp_path), progress=False)
+    assert json.loads((plan.rdir / "map_sync.json").read_text())["kept"] == json.loads(before)["kept"]
+    again = {str(p): p.stat().st_mtime_ns for d in (plan.rdir, pairwise.rdir) for p in (d / "pairs").glob("*.json")}
+    assert [p for p in again if again[p] != stamps[p]] == [str(plan.rdir / "pairs" / f"{lost}.json")]
     # shipped, each row keeps its choice and the own map's error
     from click.testing import CliRunner
 
