@@ -72,7 +72,8 @@ def _alive(pid: int) -> bool:
 def claim(rdir: Path, pair_id: str) -> bool:
     """Take a pair for this process, so that concurrent runs on one results folder compute it once.
 
-    A claim left by a process that died on this host (a killed run) is stale and is taken over.
+    A claim left by a process that died on this host (a killed run) is stale and is taken over, and the
+    half-written files such a run left of the pair (eval.io's temporary files) are removed.
     """
     path = rdir / "pairs" / f"{pair_id}.claim"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -92,6 +93,8 @@ def claim(rdir: Path, pair_id: str) -> bool:
             continue
         with os.fdopen(fd, "w") as fh:
             json.dump(me, fh)
+        for tmp in path.parent.glob(f".{pair_id}.*.tmp"):  # a write of this pair cut short by a killed run
+            tmp.unlink(missing_ok=True)
         return True
     return False
 
