@@ -64,12 +64,14 @@ def default_key(dataset: str, method: str, split: str) -> str | None:
 
 
 def bootstrap_interval(diffs: list[float], draws: int = 10000, seed: int = 0) -> tuple[float, float]:
-    """The 95 % interval of the mean of paired differences, by resampling the pairs (seeded)."""
+    """The 95 % interval of the mean of paired differences, by resampling the pairs (seeded): the run
+    summaries' bootstrap (eval.metrics.bootstrap_ci), every pair weighed alike."""
     import numpy as np
 
-    d = np.asarray(diffs, float)
-    means = d[np.random.default_rng(seed).integers(0, len(d), (draws, len(d)))].mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+    from eval.metrics import bootstrap_ci
+
+    ci = bootstrap_ci(diffs, np.ones(len(diffs)), n_boot=draws, seed=seed)
+    return tuple(ci) if ci else (float(diffs[0]), float(diffs[0]))  # one pair: its own difference
 
 
 def differences(cfg: dict, defaults: dict) -> int:

@@ -26,10 +26,10 @@ def main() -> None:
     from eval import datasets as ds
     from eval.cli import parse_sets
     from eval.evaluate import pair_scorer
-    from eval.map_sync import OWN, candidates
+    from eval.map_sync import OWN, candidates, stored_legs
     from eval.plan import pairwise_plan
     from eval.runner import execute, plan_run
-    from eval.store import load_arrays, read_run
+    from eval.store import read_run
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", required=True)
@@ -51,11 +51,9 @@ def main() -> None:
     own = pairwise_plan(plan)
     chosen = {p.id for p in plan.pairs}
     rows = {r["pair_id"]: r for r in read_run(plan.rdir).ok if r["pair_id"] in chosen}
-    legs = {r["pair_id"]: r for r in read_run(own.rdir).ok}
     if not rows:
         raise SystemExit(f"{plan.rdir}: no synchronised rows; run snk-bench run ... --set map_sync=distortion first")
-    maps = {(r["shape2"], r["shape1"]): load_arrays(own.rdir, pid)["p2p_21"].astype(np.int64) for pid, r in legs.items()}
-    shapes = {n: ds.load_shape(plan.entry, plan.root, n) for n in sorted({s for k in maps for s in k})}
+    _, _, maps, shapes = stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
     verts, memo = {n: s.verts for n, s in shapes.items()}, {}
     by_id = {p.id: p for p in ds.all_pairs(plan.entry, plan.root, args.split)[0]}
     own_err, kept_err, best_err = [], [], []

@@ -19,13 +19,13 @@ import numpy as np
 import pandas as pd
 
 from .map_sync import OWN
+from .metrics import FIGURES
 from .pose_sync import collection_degrees
 from .provenance import PACKAGES
 
 RUNS_FILE, PAIRS_FILE = "runs.jsonl", "pairs.csv.gz"
 TIMINGS = ("load_s", "preprocess_s", "match_s", "total_s", "eval_s")
 DIAGNOSTICS = ("orientation", "distortion")
-FIGURES = ("n_points", "mean_error_x100", "median_error_x100", "auc", "mean_error_flip_x100")
 
 
 def run_path(run) -> str:

@@ -57,6 +57,19 @@ def leg(maps: dict, verts: dict, a: str, b: str, memo: dict | None = None) -> np
     return memo[(a, b)]
 
 
+def stored_legs(own, load_shape) -> tuple[dict, dict, dict, dict]:
+    """(rows, arrays, maps, shapes) of the pairwise run plan `own` (eval.plan.pairwise_plan): its finished
+    rows and their arrays by pair, every stored map as {(source, target): index array}, and the run's
+    shapes loaded by `load_shape(name)`. What the step composes, and what bench/map_sync.py reads back."""
+    from . import store
+
+    rows = {r["pair_id"]: r for r in store.read_run(own.rdir, own.spec).ok}
+    arrays = {pid: store.load_arrays(own.rdir, pid) for pid in rows}
+    maps = {(r["shape2"], r["shape1"]): np.asarray(arrays[pid]["p2p_21"], dtype=np.int64) for pid, r in rows.items()}
+    shapes = {n: load_shape(n) for n in sorted({s for key in maps for s in key})}
+    return rows, arrays, maps, shapes
+
+
 def candidates(maps: dict, verts: dict, source: str, target: str, memo: dict | None = None) -> dict:
     """{OWN: the pair's own map, h: the composition source -> h -> target for every other shape h with
     both legs}: index arrays over the source's vertices into the target."""
@@ -73,8 +86,7 @@ def choose(cands: dict, shape1, shape2) -> tuple[str, dict]:
     `eval.shapes.Shape`s of the pair): the lowest distortion, the own map on a tie."""
     scores = {name: geodesic_distortion(m, shape1.verts, shape1.faces, shape1.area, shape2.verts, shape2.faces,
                                         shape2.area) for name, m in cands.items()}
-    best = min(scores.values())
-    return (OWN if scores[OWN] == best else min(scores, key=scores.get)), scores
+    return min(scores, key=scores.get), scores  # the first of equals: the own map (candidates lists it first)
 
 
 def refined(p2p_21: np.ndarray, shape1, shape2) -> np.ndarray:
@@ -95,34 +107,31 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     fit's other arrays (C12, X3) as they were; `info["map_sync"]` records the choice, every candidate's
     distortion, the own map's summary and diagnostics (scored after the choice, for analysis; the
     choice never reads them) and the step's seconds for the pair, which count in its `total_s`.
-    `errors` is the pair's scorer (eval.evaluate.pair_scorer); `seconds_before` the step's time before
-    this call (the candidates' maps)."""
+    `errors` is the pair's scorer (eval.evaluate.pair_scorer), called for a kept composition only (the
+    own map's errors and summary are the pairwise row's); `seconds_before` the step's time before this
+    call (the candidates' maps)."""
     import time
 
     from .diagnostics import orientation_score
-    from .metrics import pair_summary
+    from .metrics import FIGURES, pair_summary
 
     t0 = time.perf_counter()
     kept, scores = choose(cands, shape1, shape2)
     own_total = row.get("timings", {}).get("total_s", 0.0)
-
-    def scored(m):
-        err = errors(m)
-        err_sym = errors(m, sym=True) if with_sym else None
-        return err, err_sym, pair_summary(err, err_sym)
-
-    own_err, own_sym, own_summary = scored(cands[OWN])
-    final, distortion = cands[OWN], scores[OWN]
+    own_summary = {k: row[k] for k in FIGURES if k in row}
+    final, distortion, summary = cands[OWN], scores[OWN], own_summary
+    new_arrays = {**{k: v for k, v in arrays.items() if k != "p2p_21"}, "p2p_21_own": np.asarray(cands[OWN], dtype=np.int64)}
     if kept != OWN:
         final = refined(cands[kept], shape1, shape2)
         distortion = geodesic_distortion(final, shape1.verts, shape1.faces, shape1.area, shape2.verts, shape2.faces,
                                          shape2.area)
-    err, err_sym, summary = (own_err, own_sym, own_summary) if kept == OWN else scored(final)
-    new_arrays = {**{k: v for k, v in arrays.items() if k not in ("p2p_21", "errors", "errors_sym")},
-                  "p2p_21": np.asarray(final, dtype=np.int64), "p2p_21_own": np.asarray(cands[OWN], dtype=np.int64),
-                  "errors": err.astype(np.float32)}
-    if err_sym is not None:
-        new_arrays["errors_sym"] = err_sym.astype(np.float32)
+        err = errors(final)
+        err_sym = errors(final, sym=True) if with_sym else None
+        summary = pair_summary(err, err_sym)
+        new_arrays["errors"] = err.astype(np.float32)
+        if err_sym is not None:
+            new_arrays["errors_sym"] = err_sym.astype(np.float32)
+    new_arrays["p2p_21"] = np.asarray(final, dtype=np.int64)
     orientation = orientation_score(final, shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     seconds = seconds_before + time.perf_counter() - t0
     record = {"rule": MAP_SYNC_RULE, "kept": kept, "distortion": scores, "shapes": shapes, "candidates": len(cands),

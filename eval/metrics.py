@@ -32,6 +32,10 @@ def auc(errors: np.ndarray, thresholds: np.ndarray = DFM_T) -> float:
     return float(np.trapezoid(c, thresholds) / (thresholds[-1] - thresholds[0]))
 
 
+# The figures of one pair's row, as pair_summary gives them (the flip-aware mean where there is a symmetry truth).
+FIGURES = ("n_points", "mean_error_x100", "median_error_x100", "auc", "mean_error_flip_x100")
+
+
 def pair_summary(errors: np.ndarray, errors_sym: np.ndarray | None = None) -> dict:
     out = {
         "n_points": int(len(errors)),

@@ -103,7 +103,7 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
 
     from .evaluate import pair_scorer
 
-    legs = {r["pair_id"]: r for r in store.read_run(own.rdir, own.spec).ok}
+    legs = {r["pair_id"] for r in store.read_run(own.rdir, own.spec).ok}
     legs_key = content_key(extra=map_sync.MAP_SYNC_RULE + "\n" + "\n".join(sorted(legs)))
     path = plan.rdir / "map_sync.json"
     settled = {r["pair_id"]: r["info"]["map_sync"].get("legs_key") for r in store.read_run(plan.rdir, plan.spec).ok}
@@ -111,33 +111,30 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     if not todo and path.is_file():
         return json.loads(path.read_text())
     t0 = time.perf_counter()
-    arrays = {pid: store.load_arrays(own.rdir, pid) for pid in legs}
-    maps = {(r["shape2"], r["shape1"]): np.asarray(arrays[pid]["p2p_21"], dtype=np.int64) for pid, r in legs.items()}
-    names = sorted({s for key in maps for s in key})
-    shapes = {n: ds.load_shape(plan.entry, plan.root, n) for n in names}
+    rows, arrays, maps, shapes = map_sync.stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
     verts = {n: s.verts for n, s in shapes.items()}
     memo: dict = {}
     key = store.run_key(plan.spec)
     for pair in tqdm(todo, desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
                      disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
-        row = {**legs[pair.id], "config": plan.cfg, "config_hash": key}
+        row = {**rows[pair.id], "config": plan.cfg, "config_hash": key}
         t1 = time.perf_counter()
         cands = map_sync.candidates(maps, verts, row["shape2"], row["shape1"], memo)
         truth = ds.pair_truth(plan.entry, plan.root, pair)
         errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
         new_row, new_arrays = map_sync.settled_row(row, arrays[pair.id], cands, shapes[row["shape1"]],
-                                                   shapes[row["shape2"]], errors, "sym1" in truth, len(names),
+                                                   shapes[row["shape2"]], errors, "sym1" in truth, len(shapes),
                                                    time.perf_counter() - t1)
         new_row["info"]["map_sync"].update(commit=plan.commit, legs_key=legs_key)
         store.write_pair(plan.rdir, new_row, new_arrays)
-    rows = {r["pair_id"]: r["info"]["map_sync"] for r in store.read_run(plan.rdir, plan.spec).ok}
-    moved = {pid: rec["kept"] for pid, rec in sorted(rows.items()) if rec["kept"] != map_sync.OWN}
+    records = {r["pair_id"]: r["info"]["map_sync"] for r in store.read_run(plan.rdir, plan.spec).ok}
+    moved = {pid: rec["kept"] for pid, rec in sorted(records.items()) if rec["kept"] != map_sync.OWN}
     out = {"rule": map_sync.MAP_SYNC_RULE, "pairwise_run": own.rdir.name, "legs": sorted(legs), "legs_key": legs_key,
-           "shapes": len(names), "kept": moved, "seconds": time.perf_counter() - t0, "commit": this_commit()}
+           "shapes": len(shapes), "kept": moved, "seconds": time.perf_counter() - t0, "commit": this_commit()}
     atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
     if options.progress:
-        print(f"{plan.entry['name']}: map synchronisation of {len(todo)} pairs through {len(names)} shapes: "
-              f"{len(moved)} of the run's {len(rows)} keep a composition", file=sys.stderr)
+        print(f"{plan.entry['name']}: map synchronisation of {len(todo)} pairs through {len(shapes)} shapes: "
+              f"{len(moved)} of the run's {len(records)} keep a composition", file=sys.stderr)
     return out
 
 
