@@ -4,9 +4,9 @@ error among the own map and its compositions: needs the truth), and the pairs it
 within after) and breaks.
 
     SNK_BENCH_DATA=DATA python bench/map_sync.py --results RESULTS --dataset faust --method snk [--split train] \
-        [--shapes K [--jobs J]] [--set KEY=VALUE ...]
+        [--shapes K [--jobs J]] [--mode distortion|pose] [--set KEY=VALUE ...]
 
-The run is the one `snk-bench run -d D -m M --set map_sync=distortion [--set ...]` stores. `--shapes K`
+The run is the one `snk-bench run -d D -m M --set map_sync=MODE [--set ...]` stores. `--shapes K`
 first runs it (the pairwise run, then the step) on every pair among K shapes spread over the split (a
 training clique: a spread sample of pairs would give the step few compositions), and reads off those
 pairs. Reading the best candidate's error chooses nothing: the step never reads the truth, and the best
@@ -39,8 +39,9 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--shapes", type=int, default=None, help="run every pair among this many spread shapes first")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--mode", default="distortion", help="the map_sync rule (distortion, pose)")
     args = ap.parse_args()
-    plan = plan_run(args.dataset, args.method, {**parse_sets(args.sets), "map_sync": "distortion"},
+    plan = plan_run(args.dataset, args.method, {**parse_sets(args.sets), "map_sync": args.mode},
                     out=args.results, split=args.split)
     if args.shapes:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -52,7 +53,7 @@ def main() -> None:
     chosen = {p.id for p in plan.pairs}
     rows = {r["pair_id"]: r for r in read_run(plan.rdir).ok if r["pair_id"] in chosen}
     if not rows:
-        raise SystemExit(f"{plan.rdir}: no synchronised rows; run snk-bench run ... --set map_sync=distortion first")
+        raise SystemExit(f"{plan.rdir}: no synchronised rows; run snk-bench run ... --set map_sync={args.mode} first")
     _, _, maps, shapes = stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
     verts, memo = {n: s.verts for n, s in shapes.items()}, {}
     by_id = {p.id: p for p in ds.all_pairs(plan.entry, plan.root, args.split)[0]}
@@ -69,7 +70,7 @@ def main() -> None:
     moved = sum(r["info"]["map_sync"]["kept"] != OWN for r in rows.values())
     print(f"{plan.entry['name']} {args.split}, {len(rows)} pairs over {len(shapes)} shapes, {args.method}: mean x100 "
           "(median pair, pairs over 5)")
-    for label, v in (("pairwise", own_err), ("map_sync=distortion", kept_err), ("best candidate (truth)", best_err)):
+    for label, v in (("pairwise", own_err), (f"map_sync={args.mode}", kept_err), ("best candidate (truth)", best_err)):
         print(f"  {label:<24} {v.mean():6.2f} ({np.median(v):5.2f}, {int((v > 5).sum())})")
     print(f"  compositions kept on {moved} pairs; mended {int(((own_err > 5) & (kept_err <= 5)).sum())}, "
           f"broken {int(((own_err <= 5) & (kept_err > 5)).sum())}; "

@@ -83,17 +83,20 @@ def contest_record(info: dict) -> str | None:
 
 def map_sync_record(info: dict) -> str | None:
     """A synchronised row's choice (eval.map_sync): the kept candidate, how many there were and over how
-    many shapes, the kept and the own map's distortion and the own map's error, as one JSON field; None
-    for a pairwise row."""
+    many shapes, the kept and the own map's distortion (and, under `map_sync=pose`, their distance to the
+    collection's pose) and the own map's error, as one JSON field; None for a pairwise row."""
     rec = info.get("map_sync")
     if not rec:
         return None
     if "distortion_kept" in rec:  # a shipped row read back: already in this form
         return json.dumps(rec, sort_keys=True)
+    pose = rec.get("pose_degrees")  # map_sync=pose: the kept and the own map's distance to the collection's pose
     return json.dumps(_rounded({"kept": rec["kept"], "candidates": rec["candidates"], "shapes": rec["shapes"],
                                 "distortion_kept": rec["distortion"][rec["kept"]],
                                 "distortion_own": rec["distortion"][OWN],
-                                "own_mean_error_x100": rec["own"]["mean_error_x100"]}), sort_keys=True)
+                                "own_mean_error_x100": rec["own"]["mean_error_x100"],
+                                **({"pose_degrees_kept": pose[rec["kept"]], "pose_degrees_own": pose[OWN]} if pose else {})}),
+                      sort_keys=True)
 
 
 def pair_record(run_path: str, row: dict) -> dict:

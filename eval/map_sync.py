@@ -12,6 +12,14 @@ ZoomOut (as SNK's output is). No ground truth is involved. Compositions are buil
 answer does not depend on the order in which pairs are settled; it does depend on which pairs the run
 holds, and a row records how many shapes its candidates came from. Measured in docs/experiments.md
 (section 89).
+
+`map_sync=pose` first sets aside candidates whose rigid fit disagrees with the collection's pose: one
+rotation a shape, synchronised from the rigid fits of every map the run holds (outliers dropped, as
+eval.pose_sync does for pose choices), so that the pair's relative rotation A_s A_t^T says how the
+source lies on the target. A candidate more than POSE_TOL_DEG farther from it than the closest
+candidate is not considered; the distortion chooses among the rest. It catches the wrong solutions
+whose distortion is that of right maps (a fit that lands rotated on part of the body), which the
+distortion alone keeps (section 90).
 """
 
 from __future__ import annotations
@@ -19,15 +27,23 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .align import rigid_rotation
 from .diagnostics import geodesic_distortion
+from .pose_sync import SYNC_KEEP_DEG, angle_between, synchronise
 
-MAP_SYNC_MODES = ("off", "distortion")
+MAP_SYNC_MODES = ("off", "distortion", "pose")
 DEFAULT_MAP_SYNC = "off"
 REFINE = {"k_init": 30, "k_final": 128, "samples": 2000}  # the `zoomout` matcher's ZoomOut (baselines.matchers)
 MAP_SYNC_RULE = ("each pair's own map against its compositions through every other shape whose two maps the run "
                  "holds (a map stored the other way round inverted by nearest image); the lowest geodesic "
                  "distortion is kept, the own map on a tie; a kept composition is refined by ZoomOut "
                  f"{REFINE['k_init']} -> {REFINE['k_final']} on {REFINE['samples']} samples a shape")
+POSE_TOL_DEG = 60.0  # `pose`: candidates this much farther from the collection's pose than the closest stay in
+POSE_RULE = ("the candidates of `distortion` whose rigid fit lies within "
+             f"{POSE_TOL_DEG:g} degrees of the closest one's distance to the collection's pose (one rotation a shape "
+             "synchronised from the rigid fits of the run's maps, fits over "
+             f"{SYNC_KEEP_DEG:g} degrees from it dropped, 10 rounds); among them " + MAP_SYNC_RULE)
+MAP_SYNC_RULES = {"distortion": MAP_SYNC_RULE, "pose": POSE_RULE}
 OWN = "own"  # the name of the pair's own map among the candidates
 
 
@@ -81,12 +97,44 @@ def candidates(maps: dict, verts: dict, source: str, target: str, memo: dict | N
     return out
 
 
-def choose(cands: dict, shape1, shape2) -> tuple[str, dict]:
+def map_fit(p2p_21: np.ndarray, verts2: np.ndarray, verts1: np.ndarray) -> np.ndarray:
+    """The rigid fit of a map of shape 2 onto shape 1: R with verts2 @ R ~ verts1[p2p_21] (centred)."""
+    return rigid_rotation(verts2, verts1[p2p_21])
+
+
+def collection_rotations(maps: dict, verts: dict, keep_deg: float = SYNC_KEEP_DEG, rounds: int = 10) -> dict:
+    """{shape: A} with A_s A_t^T ~ the rigid fit of the stored map s -> t (`maps` {(s, t): index array}):
+    spectral synchronisation of every map's fit (eval.pose_sync.synchronise), refitted on the maps whose
+    fit lies within `keep_deg` of what the shapes imply until that set settles. Defined up to one
+    rotation of all shapes, which a relative rotation does not see."""
+    names = sorted({n for key in maps for n in key})
+    idx = {n: i for i, n in enumerate(names)}
+    fits = {key: map_fit(m, verts[key[0]], verts[key[1]]) for key, m in maps.items()}
+    weight = dict.fromkeys(fits, 1.0)
+    for _ in range(rounds):
+        A = synchronise(len(names), [(idx[s], idx[t], R, weight[(s, t)]) for (s, t), R in fits.items()])
+        new = {(s, t): float(angle_between(R, A[idx[s]] @ A[idx[t]].T) < keep_deg) for (s, t), R in fits.items()}
+        if new == weight or not any(new.values()):
+            break
+        weight = new
+    return {n: A[i] for n, i in idx.items()}
+
+
+def pose_degrees(cands: dict, verts2: np.ndarray, verts1: np.ndarray, R_21: np.ndarray) -> dict:
+    """{name: degrees between the candidate's rigid fit and R_21}, the collection's pose of shape 2 on 1."""
+    return {name: angle_between(map_fit(m, verts2, verts1), R_21) for name, m in cands.items()}
+
+
+def choose(cands: dict, shape1, shape2, degrees: dict | None = None) -> tuple[str, dict]:
     """(the kept candidate, {name: geodesic distortion}) for candidate maps of shape 2 onto shape 1 (the
-    `eval.shapes.Shape`s of the pair): the lowest distortion, the own map on a tie."""
+    `eval.shapes.Shape`s of the pair): the lowest distortion, the own map on a tie; with `degrees`
+    (pose_degrees), among the candidates within POSE_TOL_DEG of the closest one only."""
     scores = {name: geodesic_distortion(m, shape1.verts, shape1.faces, shape1.area, shape2.verts, shape2.faces,
                                         shape2.area) for name, m in cands.items()}
-    return min(scores, key=scores.get), scores  # the first of equals: the own map (candidates lists it first)
+    allowed = list(scores)
+    if degrees is not None:
+        allowed = [n for n in scores if degrees[n] <= min(degrees.values()) + POSE_TOL_DEG]
+    return min(allowed, key=scores.get), scores  # the first of equals: the own map (candidates lists it first)
 
 
 def refined(p2p_21: np.ndarray, shape1, shape2) -> np.ndarray:
@@ -101,7 +149,7 @@ def refined(p2p_21: np.ndarray, shape1, shape2) -> np.ndarray:
 
 
 def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, with_sym: bool,
-                shapes: int, seconds_before: float) -> tuple[dict, dict]:
+                shapes: int, seconds_before: float, degrees: dict | None = None) -> tuple[dict, dict]:
     """The pairwise run's row and arrays of one pair with its kept candidate (a composition after its
     refinement): its map, errors, summary and diagnostics. The own map stays as `p2p_21_own` and the
     fit's other arrays (C12, X3) as they were; `info["map_sync"]` records the choice, every candidate's
@@ -109,14 +157,15 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     choice never reads them) and the step's seconds for the pair, which count in its `total_s`.
     `errors` is the pair's scorer (eval.evaluate.pair_scorer), called for a kept composition only (the
     own map's errors and summary are the pairwise row's); `seconds_before` the step's time before this
-    call (the candidates' maps)."""
+    call (the candidates' maps); `degrees` the candidates' distances to the collection's pose under
+    `map_sync=pose` (recorded as `pose_degrees`)."""
     import time
 
     from .diagnostics import orientation_score
     from .metrics import FIGURES, pair_summary
 
     t0 = time.perf_counter()
-    kept, scores = choose(cands, shape1, shape2)
+    kept, scores = choose(cands, shape1, shape2, degrees)
     own_total = row.get("timings", {}).get("total_s", 0.0)
     own_summary = {k: row[k] for k in FIGURES if k in row}
     final, distortion, summary = cands[OWN], scores[OWN], own_summary
@@ -134,9 +183,9 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     new_arrays["p2p_21"] = np.asarray(final, dtype=np.int64)
     orientation = orientation_score(final, shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     seconds = seconds_before + time.perf_counter() - t0
-    record = {"rule": MAP_SYNC_RULE, "kept": kept, "distortion": scores, "shapes": shapes, "candidates": len(cands),
-              "own": own_summary, "own_diagnostics": row.get("diagnostics"),
-              "own_total_s": own_total, "seconds": seconds}
+    record = {"rule": MAP_SYNC_RULE if degrees is None else POSE_RULE, "kept": kept, "distortion": scores,
+              "shapes": shapes, "candidates": len(cands), "own": own_summary, "own_diagnostics": row.get("diagnostics"),
+              "own_total_s": own_total, "seconds": seconds, **({} if degrees is None else {"pose_degrees": degrees})}
     timings = {**row.get("timings", {}), "map_sync_s": seconds, "total_s": own_total + seconds}
     new_row = {**row, **summary, "timings": timings, "info": {**row.get("info", {}), "map_sync": record},
                "diagnostics": {"orientation": orientation, "distortion": distortion, "seconds": seconds}}

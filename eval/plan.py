@@ -15,7 +15,7 @@ from . import store
 from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MODES, DEFAULT_CONTEST_PICK, DEFAULT_POSE_CONTEST,
                     VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
-from .map_sync import DEFAULT_MAP_SYNC, MAP_SYNC_RULE, check_map_sync
+from .map_sync import DEFAULT_MAP_SYNC, MAP_SYNC_RULES, check_map_sync
 from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
                         NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SHARED_AXES_SYNC_POSE, SYNC_CONTEST_BEFORE,
                         SYNC_CONTEST_MODES, SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
@@ -133,7 +133,7 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
     if cfg.get("contest_pick") == VOTE_PICK:
         spec["vote_rule"] = VOTE_RULE
     if "map_sync" in cfg:
-        spec["map_sync_rule"] = MAP_SYNC_RULE
+        spec["map_sync_rule"] = MAP_SYNC_RULES[cfg["map_sync"]]
     helpers = helper_configs(cfg)
     if helpers:  # matchers this one calls (a ZoomOut start, the auto alignment) are part of its numbers
         spec["helpers"] = helpers

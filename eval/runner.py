@@ -104,7 +104,8 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     from .evaluate import pair_scorer
 
     legs = {r["pair_id"] for r in store.read_run(own.rdir, own.spec).ok}
-    legs_key = content_key(extra=map_sync.MAP_SYNC_RULE + "\n" + "\n".join(sorted(legs)))
+    rule = map_sync.MAP_SYNC_RULES[plan.cfg["map_sync"]]
+    legs_key = content_key(extra=rule + "\n" + "\n".join(sorted(legs)))
     path = plan.rdir / "map_sync.json"
     settled = {r["pair_id"]: r["info"]["map_sync"].get("legs_key") for r in store.read_run(plan.rdir, plan.spec).ok}
     todo = [p for p in plan.pairs if p.id in legs and settled.get(p.id) != legs_key]  # an interrupted step resumes
@@ -114,6 +115,7 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     rows, arrays, maps, shapes = map_sync.stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
     verts = {n: s.verts for n, s in shapes.items()}
     memo: dict = {}
+    collection = map_sync.collection_rotations(maps, verts) if plan.cfg["map_sync"] == "pose" else None
     key = store.run_key(plan.spec)
     for pair in tqdm(todo, desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
                      disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
@@ -122,15 +124,21 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
         cands = map_sync.candidates(maps, verts, row["shape2"], row["shape1"], memo)
         truth = ds.pair_truth(plan.entry, plan.root, pair)
         errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
+        degrees = None
+        if collection is not None:
+            s, t = row["shape2"], row["shape1"]
+            degrees = map_sync.pose_degrees(cands, verts[s], verts[t], collection[s] @ collection[t].T)
         new_row, new_arrays = map_sync.settled_row(row, arrays[pair.id], cands, shapes[row["shape1"]],
                                                    shapes[row["shape2"]], errors, "sym1" in truth, len(shapes),
-                                                   time.perf_counter() - t1)
+                                                   time.perf_counter() - t1, degrees)
         new_row["info"]["map_sync"].update(commit=plan.commit, legs_key=legs_key)
         store.write_pair(plan.rdir, new_row, new_arrays)
     records = {r["pair_id"]: r["info"]["map_sync"] for r in store.read_run(plan.rdir, plan.spec).ok}
     moved = {pid: rec["kept"] for pid, rec in sorted(records.items()) if rec["kept"] != map_sync.OWN}
-    out = {"rule": map_sync.MAP_SYNC_RULE, "pairwise_run": own.rdir.name, "legs": sorted(legs), "legs_key": legs_key,
+    out = {"rule": rule, "pairwise_run": own.rdir.name, "legs": sorted(legs), "legs_key": legs_key,
            "shapes": len(shapes), "kept": moved, "seconds": time.perf_counter() - t0, "commit": this_commit()}
+    if collection is not None:
+        out["rotations"] = {n: A.tolist() for n, A in collection.items()}
     atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
     if options.progress:
         print(f"{plan.entry['name']}: map synchronisation of {len(todo)} pairs through {len(shapes)} shapes: "

@@ -1,6 +1,7 @@
 """Map synchronisation over a run's pairs (eval.map_sync): a broken map is replaced by its composition
 through a third shape, stored maps are read in either direction, a right map is kept on a tie, and a
-run records the choice in every row without touching the pairwise run."""
+run records the choice in every row without touching the pairwise run; under `map_sync=pose` a map that
+is as little distorted as the right one but turned against the collection's pose is set aside."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ import json
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
-from eval.map_sync import OWN, candidates, choose, inverse_map
+from eval.map_sync import OWN, candidates, choose, collection_rotations, inverse_map, pose_degrees
 from eval.shapes import Shape
 
 
@@ -32,6 +34,48 @@ def _three_shapes():
         return np.argsort(orders[y])[orders[x]]
 
     return shapes, true
+
+
+def test_a_turned_map_as_little_distorted_as_the_right_one_is_set_aside_by_the_pose():
+    """Four copies of a sphere, each stored under its own rotation; the map b -> a is the true one composed
+    with a half-turn of the sphere onto itself (an exact isometry). The compositions through c and d are
+    a little distorted (their first legs jittered), so the distortion alone keeps the turned map; the
+    collection's pose, synchronised from the maps' rigid fits, lies 180 degrees from its fit and points
+    to a composition, mostly the true map."""
+    from eval.align import random_rotation
+
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    base = np.asarray(mesh.vertices)
+    turn = cKDTree(base).query(base @ np.diag([-1.0, -1.0, 1.0]))[1]  # the half-turn about z, vertex to vertex
+    assert np.allclose(base[turn], base @ np.diag([-1.0, -1.0, 1.0]))
+    rng = np.random.default_rng(3)
+    shapes, orders = {}, {}
+    for name in "abcd":
+        shape, orders[name] = _permuted(mesh, rng, name)
+        shapes[name] = Shape(name, shape.verts @ random_rotation(rng), shape.faces)
+    verts = {n: s.verts for n, s in shapes.items()}
+
+    def true(x, y):
+        return np.argsort(orders[y])[orders[x]]
+
+    def jittered(x, y):  # the true map with a third of the images moved to a neighbour: a little distorted
+        out = true(x, y).copy()
+        where_y = np.argsort(orders[y])
+        for i in np.flatnonzero(rng.random(len(out)) < 0.33):
+            out[i] = where_y[rng.choice(mesh.vertex_neighbors[orders[y][out[i]]])]
+        return out
+
+    turned_ba = np.argsort(orders["a"])[turn[orders["b"]]]
+    maps = {("b", "a"): turned_ba, ("b", "c"): jittered("b", "c"), ("c", "a"): true("c", "a"),
+            ("d", "a"): true("d", "a"), ("b", "d"): jittered("b", "d"), ("c", "d"): true("c", "d")}
+    cands = candidates(maps, verts, "b", "a")
+    kept, scores = choose(cands, shapes["a"], shapes["b"])
+    assert kept == OWN and scores[OWN] < 1e-9 < min(scores["c"], scores["d"])  # the turned map is an isometry
+    A = collection_rotations(maps, verts)
+    degrees = pose_degrees(cands, verts["b"], verts["a"], A["b"] @ A["a"].T)
+    assert degrees[OWN] > 170 and max(degrees["c"], degrees["d"]) < 1
+    kept, _ = choose(cands, shapes["a"], shapes["b"], degrees)
+    assert kept in ("c", "d") and np.mean(cands[kept] == true("b", "a")) > 0.6 > np.mean(turned_ba == true("b", "a"))
 
 
 def test_inverse_of_a_bijection_is_exact():
@@ -118,3 +162,28 @@ def test_a_run_keeps_the_least_distorted_map_and_records_it(tmp_path):
         assert ms["kept"] == rows[rec["pair_id"]]["info"]["map_sync"]["kept"] and ms["candidates"] == 5
         assert abs(ms["own_mean_error_x100"] - own[rec["pair_id"]]["mean_error_x100"]) < 1e-4
     assert all("map_sync" not in rec["info"] for path, recs in back.items() if pairwise.rdir.name in path for rec in recs)
+
+
+def test_a_pose_run_records_each_candidates_distance_to_the_collection(tmp_path):
+    """`map_sync=pose` on the built-in set: its own key beside the distortion run's, the collection's
+    rotations in map_sync.json, and in every row each candidate's distance to the collection's pose,
+    the kept one the least distorted of those within the tolerance of the closest."""
+    from eval.map_sync import POSE_TOL_DEG
+    from eval.runner import execute, plan_run
+    from eval.store import read_run
+
+    plan = plan_run("synthetic", "nn-xyz", sets={"map_sync": "pose"}, out=tmp_path)
+    assert plan.rdir != plan_run("synthetic", "nn-xyz", sets={"map_sync": "distortion"}, out=tmp_path).rdir
+    execute(plan, progress=False)
+    stored = json.loads((plan.rdir / "map_sync.json").read_text())
+    assert len(stored["rotations"]) == 6
+    for A in stored["rotations"].values():
+        assert np.allclose(np.asarray(A) @ np.asarray(A).T, np.eye(3), atol=1e-6)
+    rows = read_run(plan.rdir).ok
+    assert len(rows) == 15
+    for r in rows:
+        rec = r["info"]["map_sync"]
+        deg, dist = rec["pose_degrees"], rec["distortion"]
+        assert set(deg) == set(dist) and len(deg) == 5
+        allowed = [n for n in dist if deg[n] <= min(deg.values()) + POSE_TOL_DEG]
+        assert rec["kept"] in allowed and dist[rec["kept"]] == min(dist[n] for n in allowed)
