@@ -38,7 +38,7 @@ MAP_SYNC_RULE = ("each pair's own map against its compositions through every oth
                  "holds (a map stored the other way round inverted by nearest image); the lowest geodesic "
                  "distortion is kept, the own map on a tie; a kept composition is refined by ZoomOut "
                  f"{REFINE['k_init']} -> {REFINE['k_final']} on {REFINE['samples']} samples a shape")
-POSE_TOL_DEG = 60.0  # `pose`: candidates this much farther from the collection's pose than the closest stay in
+POSE_TOL_DEG = 60.0  # `pose`: a candidate up to this much farther from the collection's pose than the closest one stays in
 POSE_RULE = ("the candidates of `distortion` whose rigid fit lies within "
              f"{POSE_TOL_DEG:g} degrees of the closest one's distance to the collection's pose (one rotation a shape "
              "synchronised from the rigid fits of the run's maps, fits over "
