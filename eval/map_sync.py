@@ -102,14 +102,18 @@ def map_fit(p2p_21: np.ndarray, verts2: np.ndarray, verts1: np.ndarray) -> np.nd
     return rigid_rotation(verts2, verts1[p2p_21])
 
 
-def collection_rotations(maps: dict, verts: dict, keep_deg: float = SYNC_KEEP_DEG, rounds: int = 10) -> dict:
-    """{shape: A} with A_s A_t^T ~ the rigid fit of the stored map s -> t (`maps` {(s, t): index array}):
-    spectral synchronisation of every map's fit (eval.pose_sync.synchronise), refitted on the maps whose
-    fit lies within `keep_deg` of what the shapes imply until that set settles. Defined up to one
-    rotation of all shapes, which a relative rotation does not see."""
-    names = sorted({n for key in maps for n in key})
+def map_fits(maps: dict, verts: dict) -> dict:
+    """{(s, t): the rigid fit of the stored map s -> t} (map_fit), what the collection's pose is read from."""
+    return {key: map_fit(m, verts[key[0]], verts[key[1]]) for key, m in maps.items()}
+
+
+def collection_rotations(fits: dict, keep_deg: float = SYNC_KEEP_DEG, rounds: int = 10) -> dict:
+    """{shape: A} with A_s A_t^T ~ the rigid fit of the stored map s -> t (`fits`, map_fits): spectral
+    synchronisation of every map's fit (eval.pose_sync.synchronise), refitted on the maps whose fit lies
+    within `keep_deg` of what the shapes imply until that set settles. Defined up to one rotation of all
+    shapes, which a relative rotation does not see."""
+    names = sorted({n for key in fits for n in key})
     idx = {n: i for i, n in enumerate(names)}
-    fits = {key: map_fit(m, verts[key[0]], verts[key[1]]) for key, m in maps.items()}
     weight = dict.fromkeys(fits, 1.0)
     for _ in range(rounds):
         A = synchronise(len(names), [(idx[s], idx[t], R, weight[(s, t)]) for (s, t), R in fits.items()])
@@ -118,6 +122,19 @@ def collection_rotations(maps: dict, verts: dict, keep_deg: float = SYNC_KEEP_DE
             break
         weight = new
     return {n: A[i] for n, i in idx.items()}
+
+
+def collection_agreement(fits: dict, rotations: dict, within: float = SYNC_KEEP_DEG) -> dict:
+    """{shape: the share of its stored maps whose rigid fit lies within `within` degrees of what the
+    collection's `rotations` imply}. No ground truth: a shape under half is one whose maps the
+    collection's pose mostly overrules, where the pose filter is least to be trusted (docs/experiments.md
+    s91)."""
+    agree: dict = {}
+    for (s, t), R in fits.items():
+        ok = float(angle_between(R, rotations[s] @ rotations[t].T) < within)
+        for n in (s, t):
+            agree.setdefault(n, []).append(ok)
+    return {n: float(np.mean(v)) for n, v in sorted(agree.items())}
 
 
 def pose_degrees(cands: dict, verts2: np.ndarray, verts1: np.ndarray, R_21: np.ndarray) -> dict:

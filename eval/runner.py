@@ -115,7 +115,11 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     rows, arrays, maps, shapes = map_sync.stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
     verts = {n: s.verts for n, s in shapes.items()}
     memo: dict = {}
-    collection = map_sync.collection_rotations(maps, verts) if plan.cfg["map_sync"] == "pose" else None
+    collection = agreement = None
+    if plan.cfg["map_sync"] == "pose":
+        fits = map_sync.map_fits(maps, verts)
+        collection = map_sync.collection_rotations(fits)
+        agreement = map_sync.collection_agreement(fits, collection)
     key = store.run_key(plan.spec)
     for pair in tqdm(todo, desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
                      disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
@@ -139,10 +143,16 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
            "shapes": len(shapes), "kept": moved, "seconds": time.perf_counter() - t0, "commit": this_commit()}
     if collection is not None:
         out["rotations"] = {n: A.tolist() for n, A in collection.items()}
+        out["agreement"] = agreement
     atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
     if options.progress:
         print(f"{plan.entry['name']}: map synchronisation of {len(todo)} pairs through {len(shapes)} shapes: "
               f"{len(moved)} of the run's {len(records)} keep a composition", file=sys.stderr)
+        low = {n: v for n, v in (agreement or {}).items() if v < pose_sync.SYNC_MIN_AGREEMENT}
+        if low:
+            print(f"{plan.entry['name']}: the collection's pose agrees with under half of the maps of "
+                  + ", ".join(f"{n} ({v:.2f})" for n, v in low.items())
+                  + "; the pose filter is least to be trusted on their pairs", file=sys.stderr)
     return out
 
 

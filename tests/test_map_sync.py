@@ -8,10 +8,12 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from eval.map_sync import OWN, candidates, choose, collection_rotations, inverse_map, pose_degrees
+from eval.map_sync import (OWN, candidates, choose, collection_agreement, collection_rotations, inverse_map, map_fits,
+                            pose_degrees)
 from eval.shapes import Shape
 
 
@@ -71,7 +73,10 @@ def test_a_turned_map_as_little_distorted_as_the_right_one_is_set_aside_by_the_p
     cands = candidates(maps, verts, "b", "a")
     kept, scores = choose(cands, shapes["a"], shapes["b"])
     assert kept == OWN and scores[OWN] < 1e-9 < min(scores["c"], scores["d"])  # the turned map is an isometry
-    A = collection_rotations(maps, verts)
+    fits = map_fits(maps, verts)
+    A = collection_rotations(fits)
+    # only the turned map disagrees with the collection: a third of the maps of each of its two shapes
+    assert collection_agreement(fits, A) == pytest.approx({"a": 2 / 3, "b": 2 / 3, "c": 1.0, "d": 1.0})
     degrees = pose_degrees(cands, verts["b"], verts["a"], A["b"] @ A["a"].T)
     assert degrees[OWN] > 170 and max(degrees["c"], degrees["d"]) < 1
     kept, _ = choose(cands, shapes["a"], shapes["b"], degrees)
@@ -176,7 +181,8 @@ def test_a_pose_run_records_each_candidates_distance_to_the_collection(tmp_path)
     assert plan.rdir != plan_run("synthetic", "nn-xyz", sets={"map_sync": "distortion"}, out=tmp_path).rdir
     execute(plan, progress=False)
     stored = json.loads((plan.rdir / "map_sync.json").read_text())
-    assert len(stored["rotations"]) == 6
+    assert len(stored["rotations"]) == 6 and set(stored["agreement"]) == set(stored["rotations"])
+    assert all(0.0 <= v <= 1.0 for v in stored["agreement"].values())
     for A in stored["rotations"].values():
         assert np.allclose(np.asarray(A) @ np.asarray(A).T, np.eye(3), atol=1e-6)
     rows = read_run(plan.rdir).ok
