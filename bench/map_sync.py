@@ -4,12 +4,14 @@ error among the own map and its compositions: needs the truth), and the pairs it
 within after) and breaks.
 
     SNK_BENCH_DATA=DATA python bench/map_sync.py --results RESULTS --dataset faust --method snk [--split train] \
-        [--shapes K [--jobs J]] [--mode distortion|pose] [--set KEY=VALUE ...]
+        [--shapes K [--jobs J]] [--mode distortion|pose] [--turned SEED] [--set KEY=VALUE ...]
 
 The run is the one `snk-bench run -d D -m M --set map_sync=MODE [--set ...]` stores. `--shapes K`
 first runs it (the pairwise run, then the step) on every pair among K shapes spread over the split (a
 training clique: a spread sample of pairs would give the step few compositions), and reads off those
-pairs. Reading the best candidate's error chooses nothing: the step never reads the truth, and the best
+pairs. `--turned SEED` does the same on bench/invariance.py's copy of the dataset with every shape
+turned by its own seeded rotation (regime ii; written to RESULTS/turned-data). Reading the best
+candidate's error chooses nothing: the step never reads the truth, and the best
 candidate only says how much room the choice leaves.
 """
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -41,11 +44,22 @@ def main() -> None:
     ap.add_argument("--shapes", type=int, default=None, help="run every pair among this many spread shapes first")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--mode", default="distortion", help="the map_sync rule (distortion, pose)")
+    ap.add_argument("--turned", type=int, default=None, metavar="SEED",
+                    help="on bench/invariance.py's copy with every shape turned by a random rotation (regime ii)")
     args = ap.parse_args()
-    plan = plan_run(args.dataset, args.method, {**parse_sets(args.sets), "map_sync": args.mode},
-                    out=args.results, split=args.split)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    dataset, data_root = args.dataset, None
+    if args.turned is not None:
+        from invariance import write_turned_copy
+        from protocols import get_protocol
+
+        data_root = Path(args.results) / "turned-data"
+        dataset = write_turned_copy(get_protocol(args.dataset), ds.data_root(), data_root, args.turned)
+        os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
+                                                                          str(data_root / "protocols")]))
+    plan = plan_run(dataset, args.method, {**parse_sets(args.sets), "map_sync": args.mode},
+                    out=args.results, data_root=data_root, split=args.split)
     if args.shapes:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
         from turn_vote import clique_pairs
 
         plan.pairs = clique_pairs(plan.pairs, args.shapes)
