@@ -49,6 +49,16 @@ def write_turned_copy(entry: dict, root: Path, dest: Path, seed: int) -> str:
     return name
 
 
+def turned_dataset(entry: dict, root: Path, results: Path, seed: int) -> tuple[str, Path]:
+    """(name, data root) of the turned copy under RESULTS/turned-data (written where missing), its
+    protocol entry made visible to this process and the workers it starts (SNK_BENCH_PROTOCOLS)."""
+    dest = Path(results) / "turned-data"
+    name = write_turned_copy(entry, root, dest, seed)
+    os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
+                                                                      str(dest / "protocols")]))
+    return name, dest
+
+
 def errors(dataset, method, sets, pairs, split, results, data_root, jobs: int = 1) -> dict:
     from eval.runner import execute, plan_run
     from eval.store import read_run
@@ -73,10 +83,7 @@ def main() -> None:
     args = ap.parse_args()
     results, root = Path(args.results), ds.data_root()
     entry = get_protocol(args.dataset)
-    turned_root = results / "turned-data"
-    turned = write_turned_copy(entry, root, turned_root, args.seed)
-    os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
-                                                                      str(turned_root / "protocols")]))
+    turned, turned_root = turned_dataset(entry, root, results, args.seed)
     for method in args.methods.split(","):
         stored = errors(entry["name"], method, {}, args.pairs, args.split, results, None, args.jobs)
         variants = {"stored": stored}

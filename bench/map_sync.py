@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -50,13 +49,10 @@ def main() -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     dataset, data_root = args.dataset, None
     if args.turned is not None:
-        from invariance import write_turned_copy
+        from invariance import turned_dataset
         from protocols import get_protocol
 
-        data_root = Path(args.results) / "turned-data"
-        dataset = write_turned_copy(get_protocol(args.dataset), ds.data_root(), data_root, args.turned)
-        os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
-                                                                          str(data_root / "protocols")]))
+        dataset, data_root = turned_dataset(get_protocol(args.dataset), ds.data_root(), Path(args.results), args.turned)
     plan = plan_run(dataset, args.method, {**parse_sets(args.sets), "map_sync": args.mode},
                     out=args.results, data_root=data_root, split=args.split)
     if args.shapes:

@@ -18,7 +18,6 @@ prints the run's mean alone); `--reuse` is `run --reuse`.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -34,7 +33,7 @@ def clique_pairs(pairs: list, k: int) -> list:
 
 def main() -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from invariance import write_turned_copy
+    from invariance import turned_dataset
     from pose_gap import contest_readoff, print_picks
 
     from eval import datasets as ds
@@ -57,10 +56,7 @@ def main() -> None:
     results, entry, data_root = Path(args.results), get_protocol(args.dataset), None
     name = entry["name"]
     if args.rotate:
-        turned_root = results / "turned-data"
-        name = write_turned_copy(entry, ds.data_root(), turned_root, args.seed)
-        os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
-                                                                          str(turned_root / "protocols")]))
+        name, turned_root = turned_dataset(entry, ds.data_root(), results, args.seed)
         data_root = str(turned_root)
     sets = {"pose_contest": "turns", **parse_sets(args.sets)}
     options = RunOptions(jobs=args.jobs, reuse=Path(args.reuse) if args.reuse else None)

@@ -150,7 +150,8 @@ def choose(cands: dict, shape1, shape2, degrees: dict | None = None) -> tuple[st
                                         shape2.area) for name, m in cands.items()}
     allowed = list(scores)
     if degrees is not None:
-        allowed = [n for n in scores if degrees[n] <= min(degrees.values()) + POSE_TOL_DEG]
+        closest = min(degrees.values())
+        allowed = [n for n in scores if degrees[n] <= closest + POSE_TOL_DEG]
     return min(allowed, key=scores.get), scores  # the first of equals: the own map (candidates lists it first)
 
 
