@@ -22,12 +22,21 @@ import sys
 from pathlib import Path
 
 
-def clique_pairs(pairs: list, k: int) -> list:
-    """The pairs among `k` shapes spread evenly over the (sorted) shapes of `pairs`."""
+def spread(names: list, k: int) -> list:
+    """`k` of the sorted `names`, spread evenly over them (the first and the last included)."""
     import numpy as np
 
+    return [names[i] for i in np.unique(np.round(np.linspace(0, len(names) - 1, k)).astype(int))]
+
+
+def clique_pairs(pairs: list, k: int, outside: int = 0) -> list:
+    """The pairs among `k` shapes spread evenly over the (sorted) shapes of `pairs`; with `outside`, over
+    the shapes left once the `outside`-shape clique is taken out (a second clique, disjoint from the first)."""
     names = sorted({s for p in pairs for s in (p.shape1, p.shape2)})
-    keep = {names[i] for i in np.unique(np.round(np.linspace(0, len(names) - 1, k)).astype(int))}
+    if outside:
+        taken = set(spread(names, outside))
+        names = [n for n in names if n not in taken]
+    keep = set(spread(names, k))
     return [p for p in pairs if p.shape1 in keep and p.shape2 in keep]
 
 
