@@ -89,11 +89,15 @@ def main() -> None:
     print(f"  compositions kept on {moved} pairs; mended {int(((own_err > 5) & (kept_err <= 5)).sum())}, "
           f"broken {int(((own_err <= 5) & (kept_err > 5)).sum())}; "
           f"lower by over 1 on {int((kept_err < own_err - 1).sum())}, higher by over 1 on {int((kept_err > own_err + 1).sum())}")
-    agreement = json.loads((plan.rdir / "map_sync.json").read_text()).get("agreement")
+    stored = json.loads((plan.rdir / "map_sync.json").read_text())
+    agreement, apart = stored.get("agreement"), stored.get("pose_sync_degrees")
     if agreement:  # map_sync=pose: the shapes whose maps the collection's pose agrees with least (no truth)
         low = sorted(agreement.items(), key=lambda kv: kv[1])[:5]
         print(f"  maps agreeing with the collection's pose: {np.mean(list(agreement.values())):.2f} a shape; lowest "
               + ", ".join(f"{n} {v:.2f}" for n, v in low))
+    if apart:  # and those the maps place farthest from the pose synchronisation's pose (no truth)
+        far = sorted(apart.items(), key=lambda kv: -kv[1])[:5]
+        print("  degrees from the pose synchronisation's pose: farthest " + ", ".join(f"{n} {v:.0f}" for n, v in far))
 
 
 if __name__ == "__main__":

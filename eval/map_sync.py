@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .align import rigid_rotation
+from .align import nearest_rotation, rigid_rotation
 from .diagnostics import geodesic_distortion
 from .pose_sync import SYNC_KEEP_DEG, angle_between, synchronise
 
@@ -135,6 +135,33 @@ def collection_agreement(fits: dict, rotations: dict, within: float = SYNC_KEEP_
         for n in (s, t):
             agree.setdefault(n, []).append(ok)
     return {n: float(np.mean(v)) for n, v in sorted(agree.items())}
+
+
+def pose_sync_degrees(rotations: dict, sync_rotations: dict, within: float = SYNC_KEEP_DEG, rounds: int = 5) -> dict:
+    """{shape: degrees between the collection's pose read from the maps (`rotations`) and the one the
+    pose synchronisation read from the descriptor fits before any pair ran (`sync_rotations`, e.g.
+    pose_sync.json's), once the one rotation of all shapes between the two answers is taken out (fitted
+    on the shapes within `within` of each other)}. No ground truth. A shape whose fits fail the same way
+    in most of its pairs is moved by its maps but not by the descriptor fits (docs/experiments.md s93)."""
+    names = sorted(set(rotations) & set(sync_rotations))
+    A = {n: np.asarray(rotations[n], float) for n in names}
+    S = {n: np.asarray(sync_rotations[n], float) for n in names}
+    G = nearest_rotation(sum(S[n].T @ A[n] for n in names))  # A_n ~ S_n G on the shapes that agree
+    for _ in range(rounds):
+        near = [n for n in names if angle_between(S[n] @ G, A[n]) < within]
+        if not near:
+            break
+        G = nearest_rotation(sum(S[n].T @ A[n] for n in near))
+    return {n: angle_between(S[n] @ G, A[n]) for n in names}
+
+
+def sync_rotations(sync: dict) -> dict:
+    """The one rotation a shape a stored pose synchronisation (pose_sync.json) offered the pairs: the
+    fitted, else the canonical, else the synchronised choices' rotations."""
+    for key in ("fitted_rotations", "canonical_rotations", "rotations"):
+        if sync.get(key):
+            return sync[key]
+    return {}
 
 
 def pose_degrees(cands: dict, verts2: np.ndarray, verts1: np.ndarray, R_21: np.ndarray) -> dict:

@@ -144,6 +144,10 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     if collection is not None:
         out["rotations"] = {n: A.tolist() for n, A in collection.items()}
         out["agreement"] = agreement
+        sync_path = own.rdir / "pose_sync.json"  # where the pairwise run synchronised its poses first
+        if sync_path.is_file():
+            offered = map_sync.sync_rotations(json.loads(sync_path.read_text()))
+            out["pose_sync_degrees"] = map_sync.pose_sync_degrees(collection, offered) if offered else {}
     atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
     if options.progress:
         print(f"{plan.entry['name']}: map synchronisation of {len(todo)} pairs through {len(shapes)} shapes: "
@@ -153,6 +157,12 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
             print(f"{plan.entry['name']}: the collection's pose agrees with under half of the maps of "
                   + ", ".join(f"{n} ({v:.2f})" for n, v in low.items())
                   + "; the pose filter is least to be trusted on their pairs", file=sys.stderr)
+        far = {n: v for n, v in out.get("pose_sync_degrees", {}).items() if v > pose_sync.SYNC_FAR_DEG}
+        if far:
+            print(f"{plan.entry['name']}: the maps place "
+                  + ", ".join(f"{n} ({v:.0f} degrees)" for n, v in far.items())
+                  + f" over {pose_sync.SYNC_FAR_DEG:g} degrees from the pose synchronisation's pose; "
+                  "their fits may fail the same way in most of their pairs", file=sys.stderr)
     return out
 
 

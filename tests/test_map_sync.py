@@ -13,7 +13,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from eval.map_sync import (OWN, candidates, choose, collection_agreement, collection_rotations, inverse_map, map_fits,
-                            pose_degrees)
+                            pose_degrees, pose_sync_degrees, sync_rotations)
 from eval.shapes import Shape
 
 
@@ -81,6 +81,29 @@ def test_a_turned_map_as_little_distorted_as_the_right_one_is_set_aside_by_the_p
     assert degrees[OWN] > 170 and max(degrees["c"], degrees["d"]) < 1
     kept, _ = choose(cands, shapes["a"], shapes["b"], degrees)
     assert kept in ("c", "d") and np.mean(cands[kept] == true("b", "a")) > 0.6 > np.mean(turned_ba == true("b", "a"))
+
+
+def _rotation(axis, degrees: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.radians(degrees) * np.asarray(axis, float) / np.linalg.norm(axis)).as_matrix()
+
+
+def test_the_shape_the_maps_move_away_from_the_pose_synchronisation_is_named_by_its_degrees():
+    """The two answers differ by one rotation of all shapes, which is taken out; one shape turned
+    70 degrees in the maps' answer alone reads 70, the others 0, and so does it when it is the only
+    one of five the maps moved (the common rotation is fitted on the shapes that agree)."""
+    rng = np.random.default_rng(3)
+    sync = {n: _rotation(rng.normal(size=3), rng.uniform(0, 180)) for n in "abcde"}
+    G = _rotation([1, 2, 0], 110.0)
+    maps_pose = {n: R @ G for n, R in sync.items()}
+    maps_pose["d"] = _rotation([0, 0, 1], 70.0) @ maps_pose["d"]
+    degrees = pose_sync_degrees(maps_pose, sync)
+    assert degrees["d"] == pytest.approx(70.0, abs=1e-6)
+    assert max(degrees[n] for n in "abce") < 1e-6
+    assert set(pose_sync_degrees(maps_pose, {n: sync[n] for n in "abd"})) == set("abd")  # shapes in both only
+    stored = {"rotations": {"a": 1}, "fitted_rotations": {"a": 2}, "canonical_rotations": {}}
+    assert sync_rotations(stored) == {"a": 2} and sync_rotations({"rotations": {"a": 1}}) == {"a": 1}
 
 
 def test_inverse_of_a_bijection_is_exact():
@@ -183,6 +206,7 @@ def test_a_pose_run_records_each_candidates_distance_to_the_collection(tmp_path)
     stored = json.loads((plan.rdir / "map_sync.json").read_text())
     assert len(stored["rotations"]) == 6 and set(stored["agreement"]) == set(stored["rotations"])
     assert all(0.0 <= v <= 1.0 for v in stored["agreement"].values())
+    assert "pose_sync_degrees" not in stored  # nn-xyz's pairwise run synchronised no poses
     for A in stored["rotations"].values():
         assert np.allclose(np.asarray(A) @ np.asarray(A).T, np.eye(3), atol=1e-6)
     rows = read_run(plan.rdir).ok
@@ -193,3 +217,26 @@ def test_a_pose_run_records_each_candidates_distance_to_the_collection(tmp_path)
         assert set(deg) == set(dist) and len(deg) == 5
         allowed = [n for n in dist if deg[n] <= min(deg.values()) + POSE_TOL_DEG]
         assert rec["kept"] in allowed and dist[rec["kept"]] == min(dist[n] for n in allowed)
+
+
+def test_a_pose_run_stores_how_far_the_maps_place_each_shape_from_the_pairwise_runs_pose_sync(tmp_path):
+    """Where the pairwise run holds a pose_sync.json, the step stores each shape's degrees from it:
+    against the maps' own rotations turned by one common rotation, every shape reads 0 but the one
+    turned 90 degrees there."""
+    from eval.plan import pairwise_plan
+    from eval.runner import execute, plan_run
+
+    plan = plan_run("synthetic", "nn-xyz", sets={"map_sync": "pose"}, out=tmp_path)
+    execute(plan, progress=False)
+    path = plan.rdir / "map_sync.json"
+    maps_pose = {n: np.asarray(A) for n, A in json.loads(path.read_text())["rotations"].items()}
+    turned = sorted(maps_pose)[2]
+    offered = {n: A @ _rotation([1, 1, 0], 40.0) for n, A in maps_pose.items()}
+    offered[turned] = _rotation([0, 1, 0], 90.0) @ offered[turned]
+    (pairwise_plan(plan).rdir / "pose_sync.json").write_text(json.dumps(
+        {"rotations": {}, "fitted_rotations": {n: A.tolist() for n, A in offered.items()}}))
+    path.unlink()  # the step writes it again from the stored rows, settling no pair again
+    execute(plan, progress=False)
+    degrees = json.loads(path.read_text())["pose_sync_degrees"]
+    assert set(degrees) == set(maps_pose) and degrees[turned] == pytest.approx(90.0, abs=1e-4)
+    assert max(v for n, v in degrees.items() if n != turned) < 1e-4
