@@ -141,8 +141,8 @@ def pose_sync_degrees(rotations: dict, sync_rotations: dict, within: float = SYN
     """{shape: degrees between the collection's pose read from the maps (`rotations`) and the one the
     pose synchronisation read from the descriptor fits before any pair ran (`sync_rotations`, e.g.
     pose_sync.json's), once the one rotation of all shapes between the two answers is taken out (fitted
-    on the shapes within `within` of each other)}. No ground truth. A shape whose fits fail the same way
-    in most of its pairs is moved by its maps but not by the descriptor fits (docs/experiments.md s93)."""
+    on the shapes within `within` of each other)}. No ground truth: a shape far apart is one on which
+    one of the two answers is wrong, either one (docs/experiments.md s93)."""
     names = sorted(set(rotations) & set(sync_rotations))
     A = {n: np.asarray(rotations[n], float) for n in names}
     S = {n: np.asarray(sync_rotations[n], float) for n in names}

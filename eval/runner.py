@@ -162,7 +162,7 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
             print(f"{plan.entry['name']}: the maps place "
                   + ", ".join(f"{n} ({v:.0f} degrees)" for n, v in far.items())
                   + f" over {pose_sync.SYNC_FAR_DEG:g} degrees from the pose synchronisation's pose; "
-                  "their fits may fail the same way in most of their pairs", file=sys.stderr)
+                  "one of the two is wrong on them (docs/experiments.md s93)", file=sys.stderr)
     return out
 
 
