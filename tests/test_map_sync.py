@@ -90,9 +90,10 @@ def _rotation(axis, degrees: float) -> np.ndarray:
 
 
 def test_the_shape_the_maps_move_away_from_the_pose_synchronisation_is_named_by_its_degrees():
-    """The two answers differ by one rotation of all shapes, which is taken out; one shape turned
-    70 degrees in the maps' answer alone reads 70, the others 0, and so does it when it is the only
-    one of five the maps moved (the common rotation is fitted on the shapes that agree)."""
+    """The two answers differ by one rotation of all shapes, which is taken out (fitted on the shapes
+    that agree): the one of five shapes turned 70 degrees in the maps' answer alone reads 70, the others
+    0; only shapes in both answers are read; the stored pose synchronisation offers its fitted rotations
+    before its synchronised ones."""
     rng = np.random.default_rng(3)
     sync = {n: _rotation(rng.normal(size=3), rng.uniform(0, 180)) for n in "abcde"}
     G = _rotation([1, 2, 0], 110.0)
