@@ -4,13 +4,14 @@ error among the own map and its compositions: needs the truth), and the pairs it
 within after) and breaks.
 
     SNK_BENCH_DATA=DATA python bench/map_sync.py --results RESULTS --dataset faust --method snk [--split train] \
-        [--shapes K [--outside K0] [--jobs J]] [--mode distortion|pose] [--turned SEED] [--set KEY=VALUE ...]
+        [--shapes K [--outside K0[,K1]] [--jobs J]] [--mode distortion|pose] [--turned SEED] [--set KEY=VALUE ...]
 
 The run is the one `snk-bench run -d D -m M --set map_sync=MODE [--set ...]` stores. `--shapes K`
 first runs it (the pairwise run, then the step) on every pair among K shapes spread over the split (a
 training clique: a spread sample of pairs would give the step few compositions), and reads off those
 pairs; `--outside K0` spreads the K shapes over those outside the K0-shape clique instead (a second,
-disjoint clique). `--turned SEED` does the same on bench/invariance.py's copy of the dataset with every shape
+disjoint clique; `--outside K0,K1` outside both the K0-shape clique and the K1-shape clique spread over
+what the first left, a third). `--turned SEED` does the same on bench/invariance.py's copy of the dataset with every shape
 turned by its own seeded rotation (regime ii; written to RESULTS/turned-data). Reading the best
 candidate's error chooses nothing: the step never reads the truth, and the best
 candidate only says how much room the choice leaves.
@@ -42,8 +43,9 @@ def main() -> None:
     ap.add_argument("--split", default="test")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--shapes", type=int, default=None, help="run every pair among this many spread shapes first")
-    ap.add_argument("--outside", type=int, default=0,
-                    help="with --shapes: spread them over the shapes outside the clique of this many (a disjoint clique)")
+    ap.add_argument("--outside", default="0",
+                    help="with --shapes: spread them over the shapes outside the clique of this many (a disjoint "
+                         "clique); K0,K1: outside the K0-shape clique and the K1-shape clique spread over the rest")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--mode", default="distortion", help="the map_sync rule (distortion, pose)")
     ap.add_argument("--turned", type=int, default=None, metavar="SEED",
@@ -61,7 +63,7 @@ def main() -> None:
     if args.shapes:
         from turn_vote import clique_pairs
 
-        plan.pairs = clique_pairs(plan.pairs, args.shapes, args.outside)
+        plan.pairs = clique_pairs(plan.pairs, args.shapes, tuple(int(k) for k in args.outside.split(",")))
         execute(plan, jobs=args.jobs)
     own = pairwise_plan(plan)
     chosen = {p.id for p in plan.pairs}

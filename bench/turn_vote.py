@@ -29,13 +29,16 @@ def spread(names: list, k: int) -> list:
     return [names[i] for i in np.unique(np.round(np.linspace(0, len(names) - 1, k)).astype(int))]
 
 
-def clique_pairs(pairs: list, k: int, outside: int = 0) -> list:
+def clique_pairs(pairs: list, k: int, outside: int | tuple = 0) -> list:
     """The pairs among `k` shapes spread evenly over the (sorted) shapes of `pairs`; with `outside`, over
-    the shapes left once the `outside`-shape clique is taken out (a second clique, disjoint from the first)."""
+    the shapes left once the `outside`-shape clique is taken out (a second clique, disjoint from the first).
+    A tuple of sizes takes out each clique in turn, each spread over what the earlier ones left (a third
+    clique disjoint from the first two, and so on)."""
     names = sorted({s for p in pairs for s in (p.shape1, p.shape2)})
-    if outside:
-        taken = set(spread(names, outside))
-        names = [n for n in names if n not in taken]
+    for size in (outside,) if isinstance(outside, int) else outside:
+        if size:
+            taken = set(spread(names, size))
+            names = [n for n in names if n not in taken]
     keep = set(spread(names, k))
     return [p for p in pairs if p.shape1 in keep and p.shape2 in keep]
 

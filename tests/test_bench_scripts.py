@@ -190,6 +190,9 @@ def test_turn_vote_runs_every_pair_among_shapes_spread_over_the_split(bench_scri
     second = bench_script("turn_vote").clique_pairs(pairs, 3, outside=4)  # over m01 m02 m04 m05 m07 m08
     shapes = sorted({s for p in second for s in (p.shape1, p.shape2)})
     assert shapes == ["m01", "m04", "m08"] and len(second) == 3
+    third = bench_script("turn_vote").clique_pairs(pairs, 3, outside=(4, 3))  # over m02 m05 m07
+    shapes = sorted({s for p in third for s in (p.shape1, p.shape2)})
+    assert shapes == ["m02", "m05", "m07"] and len(third) == 3
 
 
 def test_compare_runs_keeps_the_less_distorted_or_better_oriented_map_of_two_variants(bench_script):
