@@ -224,7 +224,8 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
     rule's own contest), and the run's `contest_pick` decides between the fits. With `sync_pose="fitted"`
     the collection's pose is instead its fitted rotations' (eval.pose_sync.fitted_pose), with `canonical`
     its shapes' turned canonical frames' (eval.pose_sync.canonical_rotations; `canonical-far`: only
-    against a choice farther than SYNC_FAR_DEG), recorded as the
+    against a choice farther than SYNC_FAR_DEG), with `zoomout` the one refitted on a ZoomOut run's
+    synchronised maps (eval.runner.map_collection), recorded as the
     candidate `collection`: it replaces the rule's choice, or contests it where the two lie more than
     SYNC_FAR_DEG apart and `sync_contest` is set.
     """
@@ -242,12 +243,11 @@ def align_source(mode: str, shape1, shape2, truth: dict, prior: str = "none",
         R = trimmed_rotation(shape2.verts_unit, shape1.verts_unit[out["p2p_21"]])
         return shape1, rotated(shape2, R), {"align": mode, "align_rotation": R.tolist(),
                                             "align_map": dict(out.get("info", {}))}
-    from .pose_sync import CANONICAL_MODES, fitted_pose  # here: pose_sync imports this module
+    from .pose_sync import SYNC_POSE_KEYS, fitted_pose  # here: pose_sync imports this module
 
-    if sync is not None and (sync_pose == "fitted" or sync_pose in CANONICAL_MODES):
-        key = "fitted_rotations" if sync_pose == "fitted" else "canonical_rotations"
-        return fitted_alignment(shape1, shape2, prior, contest, fitted_pose(shape2.name, shape1.name, sync, key),
-                                sync_contest, sync_pose)
+    if sync is not None and sync_pose in SYNC_POSE_KEYS:
+        return fitted_alignment(shape1, shape2, prior, contest,
+                                fitted_pose(shape2.name, shape1.name, sync, SYNC_POSE_KEYS[sync_pose]), sync_contest, sync_pose)
     info = auto_hypotheses(shape1, shape2, prior, contest)
     if sync is not None:
         from .pose_sync import DEFAULT_SYNC_TRUST, sync_override

@@ -157,8 +157,9 @@ def pose_sync_degrees(rotations: dict, sync_rotations: dict, within: float = SYN
 
 def sync_rotations(sync: dict) -> dict:
     """The one rotation a shape a stored pose synchronisation (pose_sync.json) offered the pairs: the
-    fitted, else the canonical, else the synchronised choices' rotations."""
-    for key in ("fitted_rotations", "canonical_rotations", "rotations"):
+    ZoomOut maps' (`pose_sync_pose=zoomout`), else the fitted, else the canonical, else the synchronised
+    choices' rotations."""
+    for key in ("map_rotations", "fitted_rotations", "canonical_rotations", "rotations"):
         if sync.get(key):
             return sync[key]
     return {}

@@ -16,7 +16,7 @@ from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MO
                     VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
 from .map_sync import DEFAULT_MAP_SYNC, MAP_SYNC_RULES, check_map_sync
-from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
+from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, MAP_POSE_METHOD, MAP_POSE_RULE, MAP_SYNC_POSE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
                         NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SHARED_AXES_SYNC_POSE, SYNC_CONTEST_BEFORE,
                         SYNC_CONTEST_MODES, SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
 from .provenance import this_commit
@@ -130,6 +130,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
         spec["pose_sync_rule"] = sync_rule(cfg.get("pose_sync_trust", DEFAULT_SYNC_TRUST))
         if cfg.get("pose_sync_pose") in CANONICAL_MODES:
             spec["canonical_rule"] = CANONICAL_RULE
+        if cfg.get("pose_sync_pose") == MAP_SYNC_POSE:
+            spec["map_pose_rule"] = MAP_POSE_RULE
     if cfg.get("contest_pick") == VOTE_PICK:
         spec["vote_rule"] = VOTE_RULE
     if "map_sync" in cfg:
@@ -218,4 +220,8 @@ def helper_configs(cfg: dict) -> dict:
         out.update(helper_configs(sub))
     if cfg.get("align") in WKS_MODES:
         out["wks (alignment)"] = resolve_config("wks", ALIGN_WKS)
+    if cfg.get("align") == "auto" and cfg.get("pose_sync") == "on" and cfg.get("pose_sync_pose") == MAP_SYNC_POSE:
+        sub = resolve_config(MAP_POSE_METHOD)
+        out[f"{MAP_POSE_METHOD} (collection's pose)"] = sub
+        out.update(helper_configs(sub))
     return out

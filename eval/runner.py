@@ -206,6 +206,8 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
     t1 = time.perf_counter()
     sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}, "support": {}}
     shape_poses = collection_poses(plan.cfg.get("pose_sync_pose"), records, sync)
+    if plan.cfg.get("pose_sync_pose") == pose_sync.MAP_SYNC_POSE:
+        shape_poses = map_collection(plan, graph, options)
     out = {"rule": plan.spec["pose_sync_rule"], "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
            "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
@@ -213,6 +215,28 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
            **shape_poses}
     path.write_text(json.dumps(out, indent=1))
     return out
+
+
+def map_collection(plan: RunPlan, graph: list, options: RunOptions) -> dict:
+    """`pose_sync_pose=zoomout`: one rotation a shape refitted on the maps that a `zoomout[map_sync=pose]`
+    run over the pose synchronisation's graph pairs keeps (map_sync.collection_rotations), and that
+    run's place and agreement. The run is stored inside this run's folder (`pose_collection/`), so it
+    holds the graph's pairs alone and resumes as any run does; its rows are scored as any run's are,
+    and no step reads their errors."""
+    zplan = plan_run(plan.entry["name"], pose_sync.MAP_POSE_METHOD, {"map_sync": "pose"}, out=plan.rdir / "pose_collection",
+                     data_root=plan.root, geodesic=plan.geodesic, split=plan.spec["split"], options=plan.options)
+    wanted = {p.id for p in graph}
+    zplan.pairs = [p for p in zplan.pairs if p.id in wanted]
+    execute(zplan, jobs=options.jobs, progress=options.progress, quiet=options.quiet)
+    rows = {r["pair_id"]: r for r in store.read_run(zplan.rdir, zplan.spec).ok if r["pair_id"] in wanted}
+    maps = {(r["shape2"], r["shape1"]): np.asarray(store.load_arrays(zplan.rdir, pid)["p2p_21"], dtype=np.int64)
+            for pid, r in rows.items()}
+    verts = {n: ds.load_shape(plan.entry, plan.root, n).verts for n in sorted({s for key in maps for s in key})}
+    fits = map_sync.map_fits(maps, verts)
+    rotations = map_sync.collection_rotations(fits) if fits else {}
+    return {"map_rotations": {k: A.tolist() for k, A in rotations.items()},
+            "map_collection": {"run": str(zplan.rdir.relative_to(plan.rdir)), "pairs": len(rows),
+                               "agreement": map_sync.collection_agreement(fits, rotations) if fits else {}}}
 
 
 def _run_pairs(plan: RunPlan, todo: list, options: RunOptions) -> None:
