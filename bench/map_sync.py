@@ -27,6 +27,40 @@ from pathlib import Path
 import numpy as np
 
 
+def subset_dataset(entry: dict, root: Path, results: Path, names: list) -> tuple[str, Path]:
+    """(name, data root) of a dataset holding only the shapes `names` of `entry`'s (links to its meshes
+    and ground truth under RESULTS/subset-data, written where missing), every split of it all of them,
+    and its protocol entry made visible to this process and the workers it starts (SNK_BENCH_PROTOCOLS).
+    A split of a few shapes, as a test split is: the steps that read a whole split (the pose
+    synchronisation's graph) then see only these shapes' pairs."""
+    import os
+
+    from eval import datasets as ds
+
+    if entry.get("layout") != "off_corres":
+        raise SystemExit(f"{entry['name']}: --as-split needs an off/corres layout")
+    dest = results / "subset-data"
+    name = f"{entry['name']}_{len(names)}of_{names[0]}-{names[-1]}"
+    src = ds.dataset_dir(entry, root)
+    (dest / name / "off").mkdir(parents=True, exist_ok=True)
+    for n in names:
+        link = dest / name / "off" / f"{n}.off"
+        if not link.exists():
+            link.symlink_to((src / "off" / f"{n}.off").resolve())
+    if not (dest / name / "corres").exists():
+        (dest / name / "corres").symlink_to((src / "corres").resolve())
+    lines = [line for line in Path(entry["file"]).read_text().splitlines()
+             if not line.startswith(("aliases", "test =", "train =", "test=", "train="))]
+    text = "\n".join(lines).replace(f'name = "{entry["name"]}"', f'name = "{name}"')
+    text = text.replace(f'folder = "{entry["folder"]}"', f'folder = "{name}"')
+    text = text.replace("[split]", "[split]\ntrain = { all = true }\ntest = { all = true }")
+    (dest / "protocols").mkdir(parents=True, exist_ok=True)
+    (dest / "protocols" / f"{name.lower()}.toml").write_text(text + "\n")
+    os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
+                                                                      str(dest / "protocols")]))
+    return name, dest
+
+
 def main() -> None:
     from eval import datasets as ds
     from eval.cli import parse_sets
@@ -46,6 +80,9 @@ def main() -> None:
     ap.add_argument("--outside", default="0",
                     help="with --shapes: spread them over the shapes outside the clique of this many (a disjoint "
                          "clique); K0,K1: outside the K0-shape clique and the K1-shape clique spread over the rest")
+    ap.add_argument("--as-split", action="store_true",
+                    help="with --shapes: run the clique as a split of its own (a copy of links under RESULTS/subset-data), "
+                         "so that the split-wide steps see its shapes alone, as on a test split of that size")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--mode", default="distortion", help="the map_sync rule (distortion, pose)")
     ap.add_argument("--turned", type=int, default=None, metavar="SEED",
@@ -64,6 +101,11 @@ def main() -> None:
         from turn_vote import clique_pairs
 
         plan.pairs = clique_pairs(plan.pairs, args.shapes, tuple(int(k) for k in args.outside.split(",")))
+        if args.as_split:  # the clique as a split of its own: the pose synchronisation's graph is its pairs
+            names = sorted({s for p in plan.pairs for s in (p.shape1, p.shape2)})
+            dataset, data_root = subset_dataset(plan.entry, plan.root, Path(args.results), names)
+            plan = plan_run(dataset, args.method, {**parse_sets(args.sets), "map_sync": args.mode},
+                            out=args.results, data_root=data_root, split=args.split)
         execute(plan, jobs=args.jobs)
     own = pairwise_plan(plan)
     chosen = {p.id for p in plan.pairs}

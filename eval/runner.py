@@ -228,11 +228,8 @@ def map_collection(plan: RunPlan, graph: list, options: RunOptions) -> dict:
     wanted = {p.id for p in graph}
     zplan.pairs = [p for p in zplan.pairs if p.id in wanted]
     execute(zplan, jobs=options.jobs, progress=options.progress, quiet=options.quiet)
-    rows = {r["pair_id"]: r for r in store.read_run(zplan.rdir, zplan.spec).ok if r["pair_id"] in wanted}
-    maps = {(r["shape2"], r["shape1"]): np.asarray(store.load_arrays(zplan.rdir, pid)["p2p_21"], dtype=np.int64)
-            for pid, r in rows.items()}
-    verts = {n: ds.load_shape(plan.entry, plan.root, n).verts for n in sorted({s for key in maps for s in key})}
-    fits = map_sync.map_fits(maps, verts)
+    rows, _, maps, shapes = map_sync.stored_legs(zplan, lambda n: ds.load_shape(plan.entry, plan.root, n))
+    fits = map_sync.map_fits(maps, {n: s.verts for n, s in shapes.items()})
     rotations = map_sync.collection_rotations(fits) if fits else {}
     return {"map_rotations": {k: A.tolist() for k, A in rotations.items()},
             "map_collection": {"run": str(zplan.rdir.relative_to(plan.rdir)), "pairs": len(rows),

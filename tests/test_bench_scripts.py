@@ -207,3 +207,23 @@ def test_compare_runs_keeps_the_less_distorted_or_better_oriented_map_of_two_var
     assert 2.1 < lo < 2.5 < hi < 2.9  # around the mean 2.5, narrower than the spread of the values
     # a run stored before an option existed is that much farther from the defaults
     assert compare.differences({"k": 30}, {"k": 30, "new": 1}) == 1 and compare.differences({"k": 20}, {"k": 30}) == 1
+
+
+def test_collection_pose_reads_each_stored_pose_against_the_oracle(bench_script):
+    """A shape's stored rotation turned 25 degrees puts exactly its pairs 25 degrees off; a pair with a
+    shape the file has no rotation for is left out, not counted as right."""
+    from eval.align import random_rotation
+    from eval.datasets import Pair
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    A = {n: random_rotation(rng) for n in ("a", "b", "c")}
+    pairs = [Pair("d", "a", "b", "a", "b"), Pair("d", "a", "c", "a", "c"), Pair("d", "b", "c", "b", "c"),
+             Pair("d", "a", "x", "a", "x")]
+    oracle = {p.id: A[p.shape2] @ A[p.shape1].T for p in pairs[:3]} | {pairs[3].id: np.eye(3)}
+    turned = {**A, "c": Rotation.from_rotvec([0.0, np.radians(25.0), 0.0]).as_matrix() @ A["c"]}
+    off = bench_script("collection_pose").pose_off({"map_rotations": {n: R.tolist() for n, R in turned.items()}},
+                                                   "map_rotations", pairs, oracle)
+    assert abs(off[0]) < 1e-6 and np.allclose(off[1:3], 25.0) and np.isnan(off[3])
+    line = bench_script("collection_pose").degrees_line("x", off)
+    assert "(3 pairs)" in line and line.split()[1:3] == ["16.7", "25.0"]

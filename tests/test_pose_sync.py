@@ -4,6 +4,7 @@ run records the collection's verdict in every row."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -695,3 +696,48 @@ def test_the_shipped_vote_row_is_the_readoff_of_the_shipped_half_turn_contest_ro
     assert readoff["half-turn vote"]["mean"] < readoff["orientation"]["mean"] - 3  # 11.61 against 16.13
     contested = [r for r in vote.ok if r["info"].get("align_contest_errors_x100")]
     assert len(contested) == 310 and all(r["info"]["align_vote"]["kept"] == r["info"]["align_choice"] for r in contested)
+
+
+def test_under_zoomout_poses_the_shapes_rotations_come_from_a_stored_zoomout_run_over_the_graph(tmp_path):
+    """`pose_sync_pose=zoomout`: one rotation a shape refitted on the maps a zoomout[map_sync=pose] run
+    keeps over the graph's pairs. That run is stored inside the run's folder with the graph's pairs
+    alone (not listed as a run of the results folder), and a second call reads it back without fitting
+    again; each pair then takes the candidate `collection` from those rotations. The rule and ZoomOut's
+    configuration are in the run key, and the run is labelled."""
+    from eval import map_sync, store
+    from eval.align import align_source
+    from eval.datasets import all_pairs, load_shape
+    from eval.runner import map_collection, plan_run
+    from eval.shapes import Shape
+    from eval.synthetic import make_shape
+    from reports.tables import run_label
+
+    plan = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_pose": "zoomout"}, pairs=1, out=tmp_path)
+    assert "map_pose_rule" in plan.spec and "zoomout (collection's pose)" in plan.spec["helpers"]
+    assert run_label(plan.spec) == "nn-xyz[align=auto,pose_sync_pose=zoomout]"
+    assert plan.rdir != plan_run("synthetic", "nn-xyz", {"align": "auto"}, pairs=1, out=tmp_path).rdir
+    three = {"blob_00", "blob_01", "blob_02"}
+    graph = [p for p in all_pairs(plan.entry, plan.root, "test")[0] if {p.shape1, p.shape2} <= three]
+    options = dataclasses.replace(plan.options, progress=False)
+    out = map_collection(plan, graph, options)
+    zdir = plan.rdir / out["map_collection"]["run"]
+    rows = store.load_rows(zdir)
+    assert sorted(r["pair_id"] for r in rows) == sorted(p.id for p in graph) and len(rows) == 3
+    assert all(r["info"]["map_sync"]["rule"] == map_sync.POSE_RULE for r in rows)
+    assert [d for d, _ in store.iter_runs(tmp_path)] == []  # nested: no run of the results folder
+    maps = {(r["shape2"], r["shape1"]): store.load_arrays(zdir, r["pair_id"])["p2p_21"] for r in rows}
+    verts = {n: load_shape(plan.entry, plan.root, n).verts for n in three}
+    expected = map_sync.collection_rotations(map_sync.map_fits(maps, verts))
+    assert set(out["map_rotations"]) == three
+    assert all(np.allclose(out["map_rotations"][n], expected[n]) for n in three)
+    written = {p.name: p.stat().st_mtime_ns for p in (zdir / "pairs").iterdir()}
+    assert map_collection(plan, graph, options) == out
+    assert {p.name: p.stat().st_mtime_ns for p in (zdir / "pairs").iterdir()} == written
+
+    v, f, _ = make_shape("blob_00")
+    s1, s2 = Shape("a", v, f), Shape("b", v, f)
+    R = _about([1.0, 0.0, 0.0], 30.0)
+    _, posed, info = align_source("auto", s1, s2, {}, "upright", sync={"map_rotations": {"b": R, "a": np.eye(3)}},
+                                  sync_pose="zoomout")
+    assert info["align_choice"] == "collection" and info["align_sync"]["pose"] == "zoomout"
+    assert np.allclose(posed.verts, s2.verts_unit @ R)
