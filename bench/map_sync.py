@@ -4,14 +4,15 @@ error among the own map and its compositions: needs the truth), and the pairs it
 within after) and breaks.
 
     SNK_BENCH_DATA=DATA python bench/map_sync.py --results RESULTS --dataset faust --method snk [--split train] \
-        [--shapes K [--outside K0[,K1]] [--jobs J]] [--mode distortion|pose] [--turned SEED] [--set KEY=VALUE ...]
+        [--shapes K [--outside K0[,K1]] [--as-split] [--jobs J]] [--mode distortion|pose] [--turned SEED] [--set KEY=VALUE ...]
 
 The run is the one `snk-bench run -d D -m M --set map_sync=MODE [--set ...]` stores. `--shapes K`
 first runs it (the pairwise run, then the step) on every pair among K shapes spread over the split (a
 training clique: a spread sample of pairs would give the step few compositions), and reads off those
 pairs; `--outside K0` spreads the K shapes over those outside the K0-shape clique instead (a second,
 disjoint clique; `--outside K0,K1` outside both the K0-shape clique and the K1-shape clique spread over
-what the first left, a third). `--turned SEED` does the same on bench/invariance.py's copy of the dataset with every shape
+what the first left, a third; `--as-split` runs the clique as a split of its own, so that the pose
+synchronisation's graph is its pairs, as on a test split of its size). `--turned SEED` does the same on bench/invariance.py's copy of the dataset with every shape
 turned by its own seeded rotation (regime ii; written to RESULTS/turned-data). Reading the best
 candidate's error chooses nothing: the step never reads the truth, and the best
 candidate only says how much room the choice leaves.

@@ -224,10 +224,10 @@ def map_collection(plan: RunPlan, graph: list, options: RunOptions) -> dict:
     holds the graph's pairs alone and resumes as any run does; its rows are scored as any run's are,
     and no step reads their errors."""
     zplan = plan_run(plan.entry["name"], pose_sync.MAP_POSE_METHOD, {"map_sync": "pose"}, out=plan.rdir / "pose_collection",
-                     data_root=plan.root, geodesic=plan.geodesic, split=plan.spec["split"], options=plan.options)
+                     data_root=plan.root, geodesic=plan.geodesic, split=plan.spec["split"], options=options)
     wanted = {p.id for p in graph}
     zplan.pairs = [p for p in zplan.pairs if p.id in wanted]
-    execute(zplan, jobs=options.jobs, progress=options.progress, quiet=options.quiet)
+    execute(zplan)
     rows, _, maps, shapes = map_sync.stored_legs(zplan, lambda n: ds.load_shape(plan.entry, plan.root, n))
     fits = map_sync.map_fits(maps, {n: s.verts for n, s in shapes.items()})
     rotations = map_sync.collection_rotations(fits) if fits else {}

@@ -227,3 +227,25 @@ def test_collection_pose_reads_each_stored_pose_against_the_oracle(bench_script)
     assert abs(off[0]) < 1e-6 and np.allclose(off[1:3], 25.0) and np.isnan(off[3])
     line = bench_script("collection_pose").degrees_line("x", off)
     assert "(3 pairs)" in line and line.split()[1:3] == ["16.7", "25.0"]
+
+
+def test_map_sync_as_split_copies_a_clique_as_a_dataset_of_its_own(bench_script, data_root, tmp_path, monkeypatch):
+    """`--as-split`: three SCAPE_r training shapes become a dataset whose every split is those three (so the
+    pose synchronisation's graph is their three pairs), upright as the original, with the same meshes and
+    truth; the original's other shapes are not in it."""
+    from eval import datasets as ds
+    from eval.pose_sync import graph_pairs
+    from protocols import get_protocol
+
+    monkeypatch.setenv("SNK_BENCH_PROTOCOLS", "")
+    entry = get_protocol("scape")
+    names = ["mesh002", "mesh010", "mesh020"]
+    name, root = bench_script("map_sync").subset_dataset(entry, data_root, tmp_path, names)
+    sub = get_protocol(name)
+    assert sub["pre_aligned"] and ds.split_shapes(sub, root, "train") == ds.split_shapes(sub, root, "test") == names
+    pairs = ds.all_pairs(sub, root, "train")[0]
+    assert [p.id for p in graph_pairs(pairs)] == ["mesh002__mesh010", "mesh002__mesh020", "mesh010__mesh020"]
+    original = next(p for p in ds.all_pairs(entry, data_root, "train")[0] if p.id == "mesh002__mesh020")
+    a, b = ds.pair_truth(sub, root, pairs[1]), ds.pair_truth(entry, data_root, original)
+    assert all(np.array_equal(a[k], b[k]) for k in ("idx1", "idx2", "sym1"))
+    assert np.array_equal(ds.load_shape(sub, root, "mesh010").verts, ds.load_shape(entry, data_root, "mesh010").verts)
