@@ -38,8 +38,6 @@ SYNC_TRUST_MODES = ("support", "both")
 DEFAULT_SYNC_TRUST = "both"  # data stored upright, where the collection contests (the fits of `support` there: unmeasured)
 NO_PRIOR_SYNC_TRUST = "support"  # arbitrary poses (no prior): measured on SMAL_r and turned SCAPE_r training pairs
 SYNC_TRUST_BEFORE = "both"  # what runs stored before the per-regime default ran with
-# What the collection hands a pair it overrides: the nearest of the pair's own candidates, or the relative
-# rotation of one rotation a shape refitted to the pairs' rigid fits themselves (`fitted`, fitted_rotations).
 # `zoomout`: one rotation a shape refitted on the maps that an intrinsic matcher's run over the split's graph
 # pairs keeps under the map synchronisation (eval.map_sync, `map_sync=pose`): a descriptor fit reads a map
 # wrong on much of the body, the synchronised maps far less often (docs/experiments.md s94)
@@ -47,6 +45,9 @@ MAP_SYNC_POSE = "zoomout"
 MAP_POSE_METHOD = "zoomout"
 MAP_POSE_RULE = (f"one rotation a shape refitted (map_sync.collection_rotations) on the maps a {MAP_POSE_METHOD} run "
                  "over the pose synchronisation's graph pairs keeps under map_sync=pose")
+# What the collection hands a pair it overrides: the nearest of the pair's own candidates, or the relative
+# rotation of one rotation a shape refitted to the pairs' rigid fits themselves (`fitted`, fitted_rotations),
+# or to synchronised ZoomOut maps' (`zoomout`, above).
 SYNC_POSE_MODES = ("candidate", "fitted", "canonical", "canonical-far", MAP_SYNC_POSE)
 # where pose_sync.json keeps each pose's rotations
 SYNC_POSE_KEYS = {"fitted": "fitted_rotations", "canonical": "canonical_rotations", "canonical-far": "canonical_rotations",
