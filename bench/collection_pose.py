@@ -51,9 +51,10 @@ def main() -> None:
     ap.add_argument("--split", default="train")
     args = ap.parse_args()
     entry, root = get_protocol(args.dataset), ds.data_root()
-    graph = graph_pairs(ds.all_pairs(entry, root, args.split)[0])
+    split_pairs = ds.all_pairs(entry, root, args.split)[0]
+    graph, by_id = graph_pairs(split_pairs), {p.id: p for p in split_pairs}
     rows = {d: {r["pair_id"]: r for r in store.read_run(d).ok} for d in args.runs}
-    by_id = {p.id: p for p in ds.all_pairs(entry, root, args.split)[0]}
+    syncs = {d: json.loads((d / "pose_sync.json").read_text()) for d in args.runs}
     wanted = {p.id for p in graph} | {pid for rs in rows.values() for pid in rs}
     shapes: dict = {}
 
@@ -66,14 +67,12 @@ def main() -> None:
                                    ds.pair_truth(entry, root, by_id[pid])) for pid in sorted(wanted)}
     print(f"{entry['name']} {args.split}: degrees from the oracle pose: mean, median, pairs over 20, 30, 90")
     print(f"over the pose synchronisation's {len(graph)} graph pairs:")
-    for d in args.runs:
-        sync = json.loads((d / "pose_sync.json").read_text())
+    for d, sync in syncs.items():
         for key in POSE_KEYS:
             if sync.get(key):
                 print(degrees_line(f"{d.name} {key}", pose_off(sync, key, graph, oracle)))
-    for d in args.runs:
+    for d, sync in syncs.items():
         pids = sorted(rows[d])
-        sync = json.loads((d / "pose_sync.json").read_text())
         print(f"{d.name}, its {len(pids)} rows:")
         for key in POSE_KEYS:
             if sync.get(key):

@@ -41,22 +41,33 @@ def write_turned_copy(entry: dict, root: Path, dest: Path, seed: int) -> str:
             shutil.copytree(src / extra, dest / name / extra)
         elif (src / extra).is_file():
             shutil.copy(src / extra, dest / name / extra)
+    write_protocol(dest, name, copied_protocol(entry, name).replace("pre_aligned = true", "pre_aligned = false"))
+    return name
+
+
+def copied_protocol(entry: dict, name: str, drop: tuple = ()) -> str:
+    """The text of `entry`'s protocol file for a copy of its data named `name` (its own name and folder,
+    no aliases), less the lines starting with `drop`."""
     text = Path(entry["file"]).read_text().replace(f'name = "{entry["name"]}"', f'name = "{name}"')
-    text = text.replace(f'folder = "{entry["folder"]}"', f'folder = "{name}"').replace("pre_aligned = true", "pre_aligned = false")
-    text = "\n".join(line for line in text.splitlines() if not line.startswith("aliases"))
+    text = text.replace(f'folder = "{entry["folder"]}"', f'folder = "{name}"')
+    return "\n".join(line for line in text.splitlines() if not line.startswith(("aliases", *drop)))
+
+
+def write_protocol(dest: Path, name: str, text: str) -> None:
+    """A copy's protocol entry under DEST/protocols, made visible to this process and the workers it
+    starts (SNK_BENCH_PROTOCOLS)."""
     (dest / "protocols").mkdir(parents=True, exist_ok=True)
     (dest / "protocols" / f"{name.lower()}.toml").write_text(text + "\n")
-    return name
+    if str(dest / "protocols") not in os.environ.get("SNK_BENCH_PROTOCOLS", "").split(os.pathsep):
+        os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
+                                                                          str(dest / "protocols")]))
 
 
 def turned_dataset(entry: dict, root: Path, results: Path, seed: int) -> tuple[str, Path]:
     """(name, data root) of the turned copy under RESULTS/turned-data (written where missing), its
     protocol entry made visible to this process and the workers it starts (SNK_BENCH_PROTOCOLS)."""
     dest = Path(results) / "turned-data"
-    name = write_turned_copy(entry, root, dest, seed)
-    os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
-                                                                      str(dest / "protocols")]))
-    return name, dest
+    return write_turned_copy(entry, root, dest, seed), dest
 
 
 def errors(dataset, method, sets, pairs, split, results, data_root, jobs: int = 1) -> dict:

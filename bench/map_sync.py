@@ -34,9 +34,10 @@ def subset_dataset(entry: dict, root: Path, results: Path, names: list) -> tuple
     and its protocol entry made visible to this process and the workers it starts (SNK_BENCH_PROTOCOLS).
     A split of a few shapes, as a test split is: the steps that read a whole split (the pose
     synchronisation's graph) then see only these shapes' pairs."""
-    import os
-
     from eval import datasets as ds
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from invariance import copied_protocol, write_protocol
 
     if entry.get("layout") != "off_corres":
         raise SystemExit(f"{entry['name']}: --as-split needs an off/corres layout")
@@ -50,15 +51,8 @@ def subset_dataset(entry: dict, root: Path, results: Path, names: list) -> tuple
             link.symlink_to((src / "off" / f"{n}.off").resolve())
     if not (dest / name / "corres").exists():
         (dest / name / "corres").symlink_to((src / "corres").resolve())
-    lines = [line for line in Path(entry["file"]).read_text().splitlines()
-             if not line.startswith(("aliases", "test =", "train =", "test=", "train="))]
-    text = "\n".join(lines).replace(f'name = "{entry["name"]}"', f'name = "{name}"')
-    text = text.replace(f'folder = "{entry["folder"]}"', f'folder = "{name}"')
-    text = text.replace("[split]", "[split]\ntrain = { all = true }\ntest = { all = true }")
-    (dest / "protocols").mkdir(parents=True, exist_ok=True)
-    (dest / "protocols" / f"{name.lower()}.toml").write_text(text + "\n")
-    os.environ["SNK_BENCH_PROTOCOLS"] = os.pathsep.join(filter(None, [os.environ.get("SNK_BENCH_PROTOCOLS"),
-                                                                      str(dest / "protocols")]))
+    text = copied_protocol(entry, name, drop=("test =", "train =", "test=", "train="))
+    write_protocol(dest, name, text.replace("[split]", "[split]\ntrain = { all = true }\ntest = { all = true }"))
     return name, dest
 
 
