@@ -205,9 +205,10 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
                 records[rec["pair"]] = rec
     t1 = time.perf_counter()
     sync = pose_sync.synchronise_collection(records) if records else {"rotations": {}, "agreement": {}, "support": {}}
-    shape_poses = collection_poses(plan.cfg.get("pose_sync_pose"), records, sync)
     if plan.cfg.get("pose_sync_pose") == pose_sync.MAP_SYNC_POSE:
         shape_poses = map_collection(plan, graph, options)
+    else:
+        shape_poses = collection_poses(plan.cfg.get("pose_sync_pose"), records, sync)
     out = {"rule": plan.spec["pose_sync_rule"], "graph_pairs": len(records), "graph_shapes": len(sync["rotations"]),
            "seconds": time.perf_counter() - t0, "synchronise_s": time.perf_counter() - t1, "failed": failed,
            "rotations": {k: np.asarray(v).tolist() for k, v in sync["rotations"].items()},
