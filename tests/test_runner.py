@@ -224,7 +224,7 @@ def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
     from eval import cache, shapes
 
     slow = shapes.laplacian_eigen
-    monkeypatch.setattr(shapes, "laplacian_eigen", lambda *a, **k: (time.sleep(5.0), slow(*a, **k))[1])
+    monkeypatch.setattr(shapes, "laplacian_eigen", lambda *a, **k: (time.sleep(8.0), slow(*a, **k))[1])
     monkeypatch.setenv("SNK_BENCH_CACHE", str(tmp_path / "cache"))
     totals = {}
     for name in ("cold", "warm"):
@@ -232,9 +232,11 @@ def test_eigenpairs_computed_in_a_pair_are_counted_once(tmp_path, monkeypatch):
         plan = plan_run("synthetic", "wks", pairs=1, out=tmp_path / name)
         execute(plan, progress=False)
         row = next(iter(store.load_rows(plan.rdir)))
-        assert row["timings"]["preprocess_s"] > 10.0  # two shapes, five seconds each, cached or not
+        assert row["timings"]["preprocess_s"] > 16.0  # two shapes, eight seconds each, cached or not
         totals[name] = row["timings"]["total_s"]
-    assert abs(totals["cold"] - totals["warm"]) < 4.0, totals  # counted twice: 10 s longer; margin for a loaded machine
+    # counted twice: 16 s longer. The cold pair also computes what the warm one reads back (the eigenpairs
+    # themselves, the wks map): a few seconds on a loaded machine (7.3 s once beside two fits on two cores)
+    assert abs(totals["cold"] - totals["warm"]) < 9.0, totals
 
 
 def test_eigenpairs_computed_by_the_alignment_are_not_also_alignment_seconds(tmp_path, monkeypatch):
