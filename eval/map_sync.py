@@ -20,6 +20,12 @@ source lies on the target. A candidate more than POSE_TOL_DEG farther from it th
 candidate is not considered; the distortion chooses among the rest. It catches the wrong solutions
 whose distortion is that of right maps (a fit that lands rotated on part of the body), which the
 distortion alone keeps (section 90).
+
+`map_sync=start-pose` filters the same way against the pose the pairs started from instead: the one
+rotation a shape that the run's pose synchronisation offered them (`pose_sync.json`). Where a shape's
+fits fail from a right start and its wrong maps agree with each other, the collection read from the maps
+follows them, and `pose` then sets aside the compositions that would mend its pairs; the starting pose
+does not move with the fits (section 95).
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ from .align import nearest_rotation, rigid_rotation
 from .diagnostics import geodesic_distortion
 from .pose_sync import SYNC_KEEP_DEG, angle_between, synchronise
 
-MAP_SYNC_MODES = ("off", "distortion", "pose")
+MAP_SYNC_MODES = ("off", "distortion", "pose", "start-pose")
 DEFAULT_MAP_SYNC = "off"
 REFINE = {"k_init": 30, "k_final": 128, "samples": 2000}  # the `zoomout` matcher's ZoomOut (baselines.matchers)
 MAP_SYNC_RULE = ("each pair's own map against its compositions through every other shape whose two maps the run "
@@ -43,7 +49,11 @@ POSE_RULE = ("the candidates of `distortion` whose rigid fit lies within "
              f"{POSE_TOL_DEG:g} degrees of the closest one's distance to the collection's pose (one rotation a shape "
              "synchronised from the rigid fits of the run's maps, fits over "
              f"{SYNC_KEEP_DEG:g} degrees from it dropped, 10 rounds); among them " + MAP_SYNC_RULE)
-MAP_SYNC_RULES = {"distortion": MAP_SYNC_RULE, "pose": POSE_RULE}
+START_POSE_RULE = ("the candidates of `distortion` whose rigid fit lies within "
+                   f"{POSE_TOL_DEG:g} degrees of the closest one's distance to the pose the pairs started from (the "
+                   "pairwise run's pose synchronisation, pose_sync.json); among them " + MAP_SYNC_RULE)
+MAP_SYNC_RULES = {"distortion": MAP_SYNC_RULE, "pose": POSE_RULE, "start-pose": START_POSE_RULE}
+POSE_FILTERS = ("pose", "start-pose")  # the modes that set candidates aside by a collection's pose
 OWN = "own"  # the name of the pair's own map among the candidates
 
 
@@ -195,7 +205,8 @@ def refined(p2p_21: np.ndarray, shape1, shape2) -> np.ndarray:
 
 
 def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, with_sym: bool,
-                shapes: int, seconds_before: float, degrees: dict | None = None) -> tuple[dict, dict]:
+                shapes: int, seconds_before: float, degrees: dict | None = None,
+                rule: str | None = None) -> tuple[dict, dict]:
     """The pairwise run's row and arrays of one pair with its kept candidate (a composition after its
     refinement): its map, errors, summary and diagnostics. The own map stays as `p2p_21_own` and the
     fit's other arrays (C12, X3) as they were; `info["map_sync"]` records the choice, every candidate's
@@ -204,7 +215,8 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     `errors` is the pair's scorer (eval.evaluate.pair_scorer), called for a kept composition only (the
     own map's errors and summary are the pairwise row's); `seconds_before` the step's time before this
     call (the candidates' maps); `degrees` the candidates' distances to the collection's pose under
-    `map_sync=pose` (recorded as `pose_degrees`)."""
+    `map_sync=pose` (recorded as `pose_degrees`); `rule` the rule recorded (by default that of
+    `distortion`, or of `pose` with `degrees`)."""
     import time
 
     from .diagnostics import orientation_score
@@ -229,7 +241,8 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     new_arrays["p2p_21"] = np.asarray(final, dtype=np.int64)
     orientation = orientation_score(final, shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     seconds = seconds_before + time.perf_counter() - t0
-    record = {"rule": MAP_SYNC_RULE if degrees is None else POSE_RULE, "kept": kept, "distortion": scores,
+    rule = rule or (MAP_SYNC_RULE if degrees is None else POSE_RULE)
+    record = {"rule": rule, "kept": kept, "distortion": scores,
               "shapes": shapes, "candidates": len(cands), "own": own_summary, "own_diagnostics": row.get("diagnostics"),
               "own_total_s": own_total, "seconds": seconds, **({} if degrees is None else {"pose_degrees": degrees})}
     timings = {**row.get("timings", {}), "map_sync_s": seconds, "total_s": own_total + seconds}

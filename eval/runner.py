@@ -115,11 +115,21 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     rows, arrays, maps, shapes = map_sync.stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
     verts = {n: s.verts for n, s in shapes.items()}
     memo: dict = {}
-    collection = agreement = None
-    if plan.cfg["map_sync"] == "pose":
+    collection = agreement = reference = None
+    sync_path = own.rdir / "pose_sync.json"  # where the pairwise run synchronised its poses first
+    offered = map_sync.sync_rotations(json.loads(sync_path.read_text())) if sync_path.is_file() else {}
+    if plan.cfg["map_sync"] in map_sync.POSE_FILTERS:
         fits = map_sync.map_fits(maps, verts)
         collection = map_sync.collection_rotations(fits)
         agreement = map_sync.collection_agreement(fits, collection)
+        reference = collection
+    if plan.cfg["map_sync"] == "start-pose":
+        missing = sorted(set(shapes) - set(offered))
+        if missing:
+            raise ValueError(f"{sync_path}: map_sync=start-pose needs the pose the pairs started from, one rotation "
+                             f"a shape of the pairwise run's pose synchronisation (align=auto, pose_sync=on); "
+                             f"{'the file is missing' if not offered else 'it lacks ' + ', '.join(missing[:5])}")
+        reference = {n: np.asarray(A, float) for n, A in offered.items()}
     key = store.run_key(plan.spec)
     for pair in tqdm(todo, desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
                      disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
@@ -129,12 +139,12 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
         truth = ds.pair_truth(plan.entry, plan.root, pair)
         errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
         degrees = None
-        if collection is not None:
+        if reference is not None:
             s, t = row["shape2"], row["shape1"]
-            degrees = map_sync.pose_degrees(cands, verts[s], verts[t], collection[s] @ collection[t].T)
+            degrees = map_sync.pose_degrees(cands, verts[s], verts[t], reference[s] @ reference[t].T)
         new_row, new_arrays = map_sync.settled_row(row, arrays[pair.id], cands, shapes[row["shape1"]],
                                                    shapes[row["shape2"]], errors, "sym1" in truth, len(shapes),
-                                                   time.perf_counter() - t1, degrees)
+                                                   time.perf_counter() - t1, degrees, rule)
         new_row["info"]["map_sync"].update(commit=plan.commit, legs_key=legs_key)
         store.write_pair(plan.rdir, new_row, new_arrays)
     records = {r["pair_id"]: r["info"]["map_sync"] for r in store.read_run(plan.rdir, plan.spec).ok}
@@ -144,9 +154,7 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     if collection is not None:
         out["rotations"] = {n: A.tolist() for n, A in collection.items()}
         out["agreement"] = agreement
-        sync_path = own.rdir / "pose_sync.json"  # where the pairwise run synchronised its poses first
         if sync_path.is_file():
-            offered = map_sync.sync_rotations(json.loads(sync_path.read_text()))
             out["pose_sync_degrees"] = map_sync.pose_sync_degrees(collection, offered) if offered else {}
     atomic_write_text(path, json.dumps(out, indent=1, sort_keys=True))
     if options.progress:

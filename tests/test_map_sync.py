@@ -241,3 +241,41 @@ def test_a_pose_run_stores_how_far_the_maps_place_each_shape_from_the_pairwise_r
     degrees = json.loads(path.read_text())["pose_sync_degrees"]
     assert set(degrees) == set(maps_pose) and degrees[turned] == pytest.approx(90.0, abs=1e-4)
     assert max(v for n, v in degrees.items() if n != turned) < 1e-4
+
+
+def test_a_start_pose_run_filters_against_the_pose_the_pairs_started_from(tmp_path):
+    """`map_sync=start-pose` needs the pairwise run's pose synchronisation and says so, naming the file;
+    given one, every candidate's recorded distance is to the rotations it offered (here random ones,
+    far from the maps' own pose), not to the maps' collection, and the kept map is the least distorted
+    within the tolerance of the closest by those distances."""
+    from eval import datasets as ds
+    from eval.map_sync import POSE_TOL_DEG, START_POSE_RULE, map_fit, stored_legs
+    from eval.plan import pairwise_plan
+    from eval.pose_sync import angle_between
+    from eval.runner import execute, plan_run
+    from eval.store import read_run
+
+    plan = plan_run("synthetic", "nn-xyz", sets={"map_sync": "start-pose"}, out=tmp_path)
+    with pytest.raises(ValueError, match="pose_sync.json.*missing"):
+        execute(plan, progress=False)
+    own = pairwise_plan(plan)
+    rng = np.random.default_rng(3)
+    names = sorted({n for p in plan.pairs for n in (p.shape1, p.shape2)})
+    offered = {n: _rotation(rng.normal(size=3), float(rng.uniform(30, 150))) for n in names}
+    (own.rdir / "pose_sync.json").write_text(json.dumps({"rotations": {}, "map_rotations": {n: A.tolist() for n, A in offered.items()}}))
+    execute(plan, progress=False)
+    _, _, maps, shapes = stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
+    collection = {n: np.asarray(A) for n, A in json.loads((plan.rdir / "map_sync.json").read_text())["rotations"].items()}
+    rows = read_run(plan.rdir).ok
+    assert len(rows) == 15
+    apart = 0
+    for r in rows:
+        rec, s, t = r["info"]["map_sync"], r["shape2"], r["shape1"]
+        assert rec["rule"] == START_POSE_RULE
+        fit = map_fit(maps[(s, t)], shapes[s].verts, shapes[t].verts)
+        assert rec["pose_degrees"][OWN] == pytest.approx(angle_between(fit, offered[s] @ offered[t].T), abs=1e-3)
+        apart += abs(rec["pose_degrees"][OWN] - angle_between(fit, collection[s] @ collection[t].T)) > 10.0
+        deg, dist = rec["pose_degrees"], rec["distortion"]
+        allowed = [n for n in dist if deg[n] <= min(deg.values()) + POSE_TOL_DEG]
+        assert rec["kept"] in allowed and dist[rec["kept"]] == min(dist[n] for n in allowed)
+    assert apart >= 10  # the offered pose is not the maps' own
