@@ -107,6 +107,10 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
             check_vote(cfg)
     if check_map_sync(cfg.get("map_sync", DEFAULT_MAP_SYNC)) == DEFAULT_MAP_SYNC:
         cfg.pop("map_sync", None)  # off is no choice: the run key stays the pairwise run's
+    if cfg.get("map_sync") == "start-pose" and (cfg.get("align") != "auto" or cfg.get("pose_sync") != "on"):
+        raise ValueError("map_sync=start-pose filters by the pose the pairs started from, which a pose "
+                         f"synchronisation gives (align=auto, pose_sync=on); this run has align={cfg.get('align')}"
+                         + (f", pose_sync={cfg['pose_sync']}" if cfg.get("align") == "auto" else ""))
     all_p, notes = ds.all_pairs(entry, root, split)
     if pair:
         a, _, b = pair.partition(",")

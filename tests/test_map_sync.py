@@ -255,10 +255,15 @@ def test_a_start_pose_run_filters_against_the_pose_the_pairs_started_from(tmp_pa
     from eval.runner import execute, plan_run
     from eval.store import read_run
 
-    plan = plan_run("synthetic", "nn-xyz", sets={"map_sync": "start-pose"}, out=tmp_path)
+    for sets in ({}, {"align": "auto", "pose_sync": "off"}):  # said before any pair runs
+        with pytest.raises(ValueError, match="start-pose.*(align=none|pose_sync=off)"):
+            plan_run("synthetic", "nn-xyz", sets={"map_sync": "start-pose", **sets}, out=tmp_path)
+    plan = plan_run("synthetic", "nn-xyz", sets={"map_sync": "start-pose", "align": "auto"}, out=tmp_path)
+    own = pairwise_plan(plan)
+    execute(own, progress=False)
+    (own.rdir / "pose_sync.json").unlink()
     with pytest.raises(ValueError, match="pose_sync.json.*missing"):
         execute(plan, progress=False)
-    own = pairwise_plan(plan)
     rng = np.random.default_rng(3)
     names = sorted({n for p in plan.pairs for n in (p.shape1, p.shape2)})
     offered = {n: _rotation(rng.normal(size=3), float(rng.uniform(30, 150))) for n in names}
