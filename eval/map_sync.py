@@ -45,13 +45,18 @@ MAP_SYNC_RULE = ("each pair's own map against its compositions through every oth
                  "distortion is kept, the own map on a tie; a kept composition is refined by ZoomOut "
                  f"{REFINE['k_init']} -> {REFINE['k_final']} on {REFINE['samples']} samples a shape")
 POSE_TOL_DEG = 60.0  # `pose`: a candidate up to this much farther from the collection's pose than the closest one stays in
-POSE_RULE = ("the candidates of `distortion` whose rigid fit lies within "
-             f"{POSE_TOL_DEG:g} degrees of the closest one's distance to the collection's pose (one rotation a shape "
-             "synchronised from the rigid fits of the run's maps, fits over "
-             f"{SYNC_KEEP_DEG:g} degrees from it dropped, 10 rounds); among them " + MAP_SYNC_RULE)
-START_POSE_RULE = ("the candidates of `distortion` whose rigid fit lies within "
-                   f"{POSE_TOL_DEG:g} degrees of the closest one's distance to the pose the pairs started from (the "
-                   "pairwise run's pose synchronisation, pose_sync.json); among them " + MAP_SYNC_RULE)
+
+
+def pose_filter_rule(reference: str) -> str:
+    """The rule of a mode that filters the candidates of `distortion` by their distance to `reference`."""
+    return (f"the candidates of `distortion` whose rigid fit lies within {POSE_TOL_DEG:g} degrees of the closest one's "
+            f"distance to {reference}; among them " + MAP_SYNC_RULE)
+
+
+POSE_RULE = pose_filter_rule("the collection's pose (one rotation a shape synchronised from the rigid fits of the run's "
+                             f"maps, fits over {SYNC_KEEP_DEG:g} degrees from it dropped, 10 rounds)")
+START_POSE_RULE = pose_filter_rule("the pose the pairs started from (the pairwise run's pose synchronisation, "
+                                   "pose_sync.json)")
 MAP_SYNC_RULES = {"distortion": MAP_SYNC_RULE, "pose": POSE_RULE, "start-pose": START_POSE_RULE}
 POSE_FILTERS = ("pose", "start-pose")  # the modes that set candidates aside by a collection's pose
 OWN = "own"  # the name of the pair's own map among the candidates
@@ -205,8 +210,7 @@ def refined(p2p_21: np.ndarray, shape1, shape2) -> np.ndarray:
 
 
 def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, with_sym: bool,
-                shapes: int, seconds_before: float, degrees: dict | None = None,
-                rule: str | None = None) -> tuple[dict, dict]:
+                shapes: int, seconds_before: float, degrees: dict | None, rule: str) -> tuple[dict, dict]:
     """The pairwise run's row and arrays of one pair with its kept candidate (a composition after its
     refinement): its map, errors, summary and diagnostics. The own map stays as `p2p_21_own` and the
     fit's other arrays (C12, X3) as they were; `info["map_sync"]` records the choice, every candidate's
@@ -215,8 +219,8 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     `errors` is the pair's scorer (eval.evaluate.pair_scorer), called for a kept composition only (the
     own map's errors and summary are the pairwise row's); `seconds_before` the step's time before this
     call (the candidates' maps); `degrees` the candidates' distances to the collection's pose under
-    `map_sync=pose` (recorded as `pose_degrees`); `rule` the rule recorded (by default that of
-    `distortion`, or of `pose` with `degrees`)."""
+    a pose filter (recorded as `pose_degrees`; None under `distortion`); `rule` the step's rule
+    (MAP_SYNC_RULES), recorded."""
     import time
 
     from .diagnostics import orientation_score
@@ -241,7 +245,6 @@ def settled_row(row: dict, arrays: dict, cands: dict, shape1, shape2, errors, wi
     new_arrays["p2p_21"] = np.asarray(final, dtype=np.int64)
     orientation = orientation_score(final, shape1.verts, shape1.faces, shape2.verts, shape2.faces)
     seconds = seconds_before + time.perf_counter() - t0
-    rule = rule or (MAP_SYNC_RULE if degrees is None else POSE_RULE)
     record = {"rule": rule, "kept": kept, "distortion": scores,
               "shapes": shapes, "candidates": len(cands), "own": own_summary, "own_diagnostics": row.get("diagnostics"),
               "own_total_s": own_total, "seconds": seconds, **({} if degrees is None else {"pose_degrees": degrees})}

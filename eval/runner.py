@@ -117,8 +117,8 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     memo: dict = {}
     collection = agreement = reference = None
     sync_path = own.rdir / "pose_sync.json"  # where the pairwise run synchronised its poses first
-    offered = map_sync.sync_rotations(json.loads(sync_path.read_text())) if sync_path.is_file() else {}
     if plan.cfg["map_sync"] in map_sync.POSE_FILTERS:
+        offered = map_sync.sync_rotations(json.loads(sync_path.read_text())) if sync_path.is_file() else {}
         fits = map_sync.map_fits(maps, verts)
         collection = map_sync.collection_rotations(fits)
         agreement = map_sync.collection_agreement(fits, collection)
