@@ -16,7 +16,8 @@ from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MO
                     VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
 from .map_sync import DEFAULT_MAP_SYNC, MAP_SYNC_RULES, check_map_sync
-from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, MAP_POSE_METHOD, MAP_POSE_RULE, MAP_SYNC_POSE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, NO_PRIOR_SYNC_POSE,
+from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, MAP_POSE_METHOD, MAP_POSE_RULE, MAP_SYNC_POSE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, MAP_POSE_SYNC_CONTEST,
+                        NO_PRIOR_SYNC_POSE,
                         NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SHARED_AXES_SYNC_POSE, SYNC_CONTEST_BEFORE,
                         SYNC_CONTEST_MODES, SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
 from .provenance import this_commit
@@ -189,16 +190,19 @@ def auto_options(cfg: dict, fill: dict) -> list[str]:
         # without a prior the default is still what runs did before the option: it joins a key only where set
         if prior != "none" or "pose_sync_pose" in cfg:
             keys.append("pose_sync_pose")
-    sync_contest = cfg.get("pose_sync_contest", fill["pose_sync_contest"] if sync == "on" else None)
+    sync_contest = cfg.get("pose_sync_contest", fill_value("pose_sync_contest", cfg, fill) if sync == "on" else None)
     if contests_possible(prior, cfg.get("pose_contest", fill["pose_contest"])) or sync_contest == "on":
         keys.append("contest_pick")
     return keys
 
 
 def fill_value(key: str, cfg: dict, fill: dict):
-    """What `fill` sets `key` to for `cfg`: the collection's pose has a default of its own without a prior."""
+    """What `fill` sets `key` to for `cfg`: the collection's pose has a default of its own without a prior,
+    and under the ZoomOut maps' pose the collection's contest has one of its own."""
     if key == "pose_sync_pose" and cfg.get("align_prior", "none") == "none":
         return NO_PRIOR_SYNC_POSE
+    if key == "pose_sync_contest" and cfg.get("pose_sync_pose", fill_value("pose_sync_pose", cfg, fill)) == MAP_SYNC_POSE:
+        return MAP_POSE_SYNC_CONTEST
     return fill[key]
 
 

@@ -52,7 +52,10 @@ SYNC_POSE_MODES = ("candidate", "fitted", "canonical", "canonical-far", MAP_SYNC
 # where pose_sync.json keeps each pose's rotations
 SYNC_POSE_KEYS = {"fitted": "fitted_rotations", "canonical": "canonical_rotations", "canonical-far": "canonical_rotations",
                   MAP_SYNC_POSE: "map_rotations"}
-DEFAULT_SYNC_POSE = "fitted"  # on data stored upright: measured on SCAPE_r and FAUST_r training pairs
+# on data stored upright: the ZoomOut maps' pose, its far pairs replaced without a contest (SCAPE_r training
+# cliques s94, FAUST_r s95); `fitted` (contested by default) before it
+DEFAULT_SYNC_POSE = MAP_SYNC_POSE
+MAP_POSE_SYNC_CONTEST = "off"  # the default contest under the ZoomOut maps' pose
 NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` no better on SMAL_r training pairs
 # arbitrary poses of shapes whose principal axes correspond (a protocol's `shared_principal_axes`, SMAL_r):
 # measured on SMAL_r's 100 distinct training pairs, 14.84 against `candidate`'s 16.39

@@ -145,8 +145,7 @@ def test_a_run_synchronises_the_splits_pairs_once_and_records_the_verdict_in_eac
         assert verdict["rule_choice"] in row["info"]["align_candidates"] and verdict["trust"] == "both"
         assert row["info"]["align_choice"] == (verdict["collection_choice"] if verdict["applied"] else verdict["rule_choice"])
     assert "fitted_rotations" not in stored
-    fitted = plan_run("synthetic", "nn-xyz", {"align": "auto"}, pairs=2, out=tmp_path)  # the default there
-    assert fitted.cfg["pose_sync_pose"] == "fitted"
+    fitted = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_pose": "fitted"}, pairs=2, out=tmp_path)
     execute(fitted, progress=False)
     assert len(json.loads((fitted.rdir / "pose_sync.json").read_text())["fitted_rotations"]) == 6
     for row in store.load_rows(fitted.rdir):
@@ -179,8 +178,9 @@ def test_runs_from_before_the_option_are_labelled_as_run_without_it(tmp_path):
 
 
 def test_where_a_contest_can_start_the_collection_contests_the_choice_instead_of_replacing_it(tmp_path):
-    """Under the upright prior a contest can start: by default (`pose_sync_contest=on`) the collection's
-    candidate and the rule's choice are both fitted and the run's contest_pick decides; with `off` the
+    """Under the upright prior a contest can start: with `pose_sync_contest=on` (the default under the
+    fitted pose) the collection's candidate and the rule's choice are both fitted and the run's
+    contest_pick decides; with `off` (the default under the ZoomOut maps' pose, the regime's default) the
     candidate replaces the choice with no contest. Without a prior, where the rule itself holds no
     contest, the collection's contest is the default too and brings its contest_pick."""
     from eval.align import align_source, auto_hypotheses, rotated
@@ -205,10 +205,18 @@ def test_where_a_contest_can_start_the_collection_contests_the_choice_instead_of
     assert contested["align_choice"] == other and {other, choice} <= set(contested["align_contest"])
     assert contested["align_sync"]["contested"]
 
-    upright = plan_run("synthetic", "snk", {"align": "auto", "align_prior": "upright"}, out=tmp_path)
+    upright = plan_run("synthetic", "snk", {"align": "auto", "align_prior": "upright", "pose_sync_pose": "fitted"},
+                       out=tmp_path)
     assert upright.cfg["pose_sync_contest"] == "on" and "pose_sync_contest" not in run_label(upright.spec)
     before = {**upright.spec, "config": {k: v for k, v in upright.cfg.items() if k != "pose_sync_contest"}}
     assert "pose_sync_contest=off" in run_label(before)
+    # under the ZoomOut maps' pose (the default there) the collection replaces a far choice uncontested
+    zoomout = plan_run("synthetic", "snk", {"align": "auto", "align_prior": "upright"}, out=tmp_path)
+    assert zoomout.cfg["pose_sync_pose"] == "zoomout" and zoomout.cfg["pose_sync_contest"] == "off"
+    assert "pose_sync_contest" not in run_label(zoomout.spec) and zoomout.cfg["contest_pick"] == "orientation"
+    zoomout_on = plan_run("synthetic", "snk", {"align": "auto", "align_prior": "upright", "pose_sync_contest": "on"},
+                          out=tmp_path)
+    assert zoomout_on.rdir != zoomout.rdir and run_label(zoomout_on.spec) == "snk[align_prior=upright,pose_sync_contest=on]"
     free = plan_run("synthetic", "snk", {"align": "auto", "align_prior": "none"}, out=tmp_path)
     assert free.cfg["pose_sync_contest"] == "on" and free.cfg["contest_pick"] == "orientation"
     assert run_label(free.spec) == "snk[align_prior=none]"
@@ -299,9 +307,10 @@ def test_fitted_rotations_leave_out_fits_far_from_what_the_shapes_imply():
 def test_under_fitted_poses_the_collection_s_rotation_replaces_a_near_choice_and_contests_a_far_one(tmp_path):
     """`pose_sync_pose=fitted`: the pair gets the candidate `collection` (scored and recorded beside the
     others); within SYNC_FAR_DEG of the rule's choice it replaces it, farther it contests it where the
-    collection contests; a shape without a fitted rotation leaves the rule's choice. It is the default
-    on data stored upright, where runs from before it are labelled `pose_sync_pose=candidate`; without a
-    prior the default stays `candidate`, the run key as before, and a run that sets `fitted` is labelled.
+    collection contests; a shape without a fitted rotation leaves the rule's choice. On data stored upright
+    it was the default between `candidate` (runs from before it are labelled so) and `zoomout`, and it
+    is contested there by default; without a prior the default stays `candidate`, the run key as before,
+    and a run that sets `fitted` is labelled.
     An unknown value is an error."""
     from eval.align import align_source, auto_hypotheses
     from eval.runner import plan_run
@@ -331,8 +340,8 @@ def test_under_fitted_poses_the_collection_s_rotation_replaces_a_near_choice_and
     assert fitted.rdir != free.rdir and run_label(fitted.spec) == "snk[align_prior=none,pose_sync_pose=fitted]"
     candidate = plan_run("synthetic", "snk", {"align_prior": "none", "pose_sync_pose": "candidate"}, out=tmp_path)
     assert run_label(candidate.spec) == "snk[align_prior=none]"
-    facing = plan_run("synthetic", "snk", out=tmp_path)  # stored upright and facing one way, as FAUST_r
-    assert facing.cfg["pose_sync_pose"] == "fitted" and run_label(facing.spec) == "snk"
+    facing = plan_run("synthetic", "snk", {"pose_sync_pose": "fitted"}, out=tmp_path)  # stored upright, as FAUST_r
+    assert facing.cfg["pose_sync_contest"] == "on" and run_label(facing.spec) == "snk[pose_sync_pose=fitted]"
     before = {**facing.spec, "config": {k: v for k, v in facing.cfg.items() if k != "pose_sync_pose"}}
     assert run_label(before) == "snk[pose_sync_pose=candidate]"
     with pytest.raises(ValueError, match="pose_sync_pose"):
@@ -714,8 +723,11 @@ def test_under_zoomout_poses_the_shapes_rotations_come_from_a_stored_zoomout_run
 
     plan = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_pose": "zoomout"}, pairs=1, out=tmp_path)
     assert "map_pose_rule" in plan.spec and "zoomout (collection's pose)" in plan.spec["helpers"]
-    assert run_label(plan.spec) == "nn-xyz[align=auto,pose_sync_pose=zoomout]"
-    assert plan.rdir != plan_run("synthetic", "nn-xyz", {"align": "auto"}, pairs=1, out=tmp_path).rdir
+    assert run_label(plan.spec) == "nn-xyz[align=auto]"  # the default on data stored upright, uncontested
+    assert plan.rdir == plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_contest": "off"}, pairs=1,
+                                 out=tmp_path).rdir
+    assert plan.rdir != plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_pose": "fitted"}, pairs=1,
+                                 out=tmp_path).rdir
     three = {"blob_00", "blob_01", "blob_02"}
     graph = [p for p in all_pairs(plan.entry, plan.root, "test")[0] if {p.shape1, p.shape2} <= three]
     options = dataclasses.replace(plan.options, progress=False)
