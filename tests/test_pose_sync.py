@@ -473,7 +473,7 @@ def test_a_protocol_whose_shapes_share_principal_axes_defaults_to_the_canonical_
     assert candidate.rdir != default.rdir and run_label(candidate.spec) == "snk[pose_sync_pose=candidate]"
     assert run_label(plan_run("axes", "snk", {"pose_sync_pose": "canonical"}, out=out).spec) == "snk[pose_sync_pose=canonical]"
     facing = plan_run("axes", "snk", {"align_prior": "facing"}, out=out)
-    assert facing.cfg["pose_sync_pose"] == "fitted" and run_label(facing.spec) == "snk[align_prior=facing]"
+    assert facing.cfg["pose_sync_pose"] == "zoomout" and run_label(facing.spec) == "snk[align_prior=facing]"
     off = plan_run("axes", "snk", {"pose_sync": "off"}, out=out)
     assert "pose_sync_pose" not in off.cfg and run_label(off.spec) == "snk[pose_sync=off]"
     free = plan_run("synthetic", "snk", {"align_prior": "none"}, out=out)
