@@ -33,6 +33,7 @@ truth) used the ground truth for the pose.
     SNK_BENCH_DATA=DATA bash bench/baselines_full.sh RESULTS 2  # nn-xyz, wks, hks, zoomout: every test pair
     snk-bench run -d D -m snk --jobs 2 --results RESULTS --set align=oracle   # every test pair, D = faust, scape, smal, shrec19
     snk-bench run -d D -m snk --jobs 2 --results RESULTS                      # zero-shot, every test pair, D = faust, scape, smal, shrec19
+    snk-bench run -d D -m snk --set pose_sync_pose=fitted --jobs 2 --results RESULTS   # D = faust, scape: their default before the ZoomOut pose
     snk-bench run -d D -m snk --pairs 20 --jobs 2 --results RESULTS [--set align=oracle]
     snk-bench run -d D -m snk --pairs 20 --jobs 2 --results RESULTS [--set align=oracle] \\
         --set restarts=3 --set restart_pick=distortion --set restart_above=0.05   # the restarts rows
@@ -44,6 +45,7 @@ truth) used the ground truth for the pose.
     snk-bench run -d shrec19 -m snk --set pose_contest=turns --set contest_pick=vote --jobs 2 --results RESULTS \\
         --reuse RESULTS/SHREC19_r_rebuilt/snk/KEY   # the vote row; KEY: the contest row's folder (it refits only what that run passed over)
     snk-bench run -d D -m snk --set map_sync=distortion --jobs 2 --results RESULTS   # the synchronised rows: the zero-shot run, then the step over it
+    snk-bench run -d D -m snk --set map_sync=pose --jobs 2 --results RESULTS         # the same with the pose filter (`map_sync=pose`)
     snk-bench export --results RESULTS -o results --split test [--add]
     snk-bench run ... --skip-shipped results && snk-bench export ... --add --merge   # a run continued on a fresh machine
     bash bench/snk_ablations.sh RESULTS 2 20 -- --set align=oracle           # the ablation table, FAUST_r and SMAL_r
