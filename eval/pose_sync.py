@@ -11,7 +11,8 @@ of their other pairs, takes the candidate the collection points to. Under `pose_
 enough where the other's pairs, whatever they chose, each hold a candidate close to what the
 collection says of it: a shape whose own choices are mostly wrong but whose hypotheses agree with the
 collection. By default the collection's candidate contests the pair's choice instead of replacing it
-(`pose_sync_contest`, eval.align): SNK is fitted from both and the run's `contest_pick` keeps one. No
+(`pose_sync_contest`, eval.align): SNK is fitted from both and the run's `contest_pick` keeps one; under
+the ZoomOut maps' pose (`pose_sync_pose=zoomout`, the default on data stored upright) it replaces it. No
 ground truth is involved, and a pair's record does not depend on which pairs a run evaluates (the graph
 is the split's, not the run's). Measured in docs/experiments.md (sections 57-63).
 """
