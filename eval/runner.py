@@ -99,9 +99,8 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     plan's folder with the map it keeps (arrays, then row); the legs are listed in `map_sync.json`. A
     pair already settled from the same legs under the same rule is left as it is, so an interrupted
     step resumes; a leg added to the pairwise run settles every pair again."""
+    from joblib import Parallel, delayed
     from tqdm.auto import tqdm
-
-    from .evaluate import pair_scorer
 
     legs = {r["pair_id"] for r in store.read_run(own.rdir, own.spec).ok}
     rule = map_sync.MAP_SYNC_RULES[plan.cfg["map_sync"]]
@@ -114,7 +113,6 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
     t0 = time.perf_counter()
     rows, arrays, maps, shapes = map_sync.stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
     verts = {n: s.verts for n, s in shapes.items()}
-    memo: dict = {}
     collection = agreement = reference = None
     sync_path = own.rdir / "pose_sync.json"  # where the pairwise run synchronised its poses first
     if plan.cfg["map_sync"] in map_sync.POSE_FILTERS:
@@ -130,23 +128,18 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
                              f"a shape of the pairwise run's pose synchronisation (align=auto, pose_sync=on); "
                              f"{'the file is missing' if not offered else 'it lacks ' + ', '.join(missing[:5])}")
         reference = {n: np.asarray(A, float) for n, A in offered.items()}
-    key = store.run_key(plan.spec)
-    for pair in tqdm(todo, desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
-                     disable=not options.progress, file=sys.stderr, dynamic_ncols=True):
-        row = {**rows[pair.id], "config": plan.cfg, "config_hash": key}
-        t1 = time.perf_counter()
-        cands = map_sync.candidates(maps, verts, row["shape2"], row["shape1"], memo)
-        truth = ds.pair_truth(plan.entry, plan.root, pair)
-        errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
-        degrees = None
-        if reference is not None:
-            s, t = row["shape2"], row["shape1"]
-            degrees = map_sync.pose_degrees(cands, verts[s], verts[t], reference[s] @ reference[t].T)
-        new_row, new_arrays = map_sync.settled_row(row, arrays[pair.id], cands, shapes[row["shape1"]],
-                                                   shapes[row["shape2"]], errors, "sym1" in truth, len(shapes),
-                                                   time.perf_counter() - t1, degrees, rule)
-        new_row["info"]["map_sync"].update(commit=plan.commit, legs_key=legs_key)
-        store.write_pair(plan.rdir, new_row, new_arrays)
+    # pairs settle independently: chunks of them run side by side (each with its own inverted legs),
+    # small enough that the bar moves and the legs are shipped to a worker only a few times
+    n_jobs = max(1, min(options.jobs, len(todo))) if options.backend == "local" else 1
+    size = max(1, min(MAP_SYNC_CHUNK, -(-len(todo) // n_jobs)))
+    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+    task = delayed(settle_pairs)
+    with tqdm(total=len(todo), desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
+              disable=not options.progress, file=sys.stderr, dynamic_ncols=True) as bar:
+        for done in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+                task(plan, chunk, {p.id: rows[p.id] for p in chunk}, {p.id: arrays[p.id] for p in chunk}, maps, shapes,
+                     reference, rule, legs_key) for chunk in chunks):
+            bar.update(done)
     records = {r["pair_id"]: r["info"]["map_sync"] for r in store.read_run(plan.rdir, plan.spec).ok}
     moved = {pid: rec["kept"] for pid, rec in sorted(records.items()) if rec["kept"] != map_sync.OWN}
     out = {"rule": rule, "pairwise_run": own.rdir.name, "legs": sorted(legs), "legs_key": legs_key,
@@ -172,6 +165,37 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
                   + f" over {pose_sync.SYNC_FAR_DEG:g} degrees from the pose synchronisation's pose; "
                   "one of the two is wrong on them (docs/experiments.md s93)", file=sys.stderr)
     return out
+
+
+MAP_SYNC_CHUNK = 8  # pairs a map-synchronisation task settles
+
+
+def settle_pairs(plan: RunPlan, pairs: list, rows: dict, arrays: dict, maps: dict, shapes: dict,
+                 reference: dict | None, rule: str, legs_key: str) -> int:
+    """settle_map_sync's work on some of its pairs: each pair's candidates, their pose distances to
+    `reference` (under a pose filter), the kept map and its row, written to the plan's folder. Returns
+    how many pairs it settled."""
+    from .evaluate import pair_scorer
+
+    verts = {n: s.verts for n, s in shapes.items()}
+    key = store.run_key(plan.spec)
+    memo: dict = {}
+    for pair in pairs:
+        row = {**rows[pair.id], "config": plan.cfg, "config_hash": key}
+        t1 = time.perf_counter()
+        cands = map_sync.candidates(maps, verts, row["shape2"], row["shape1"], memo)
+        truth = ds.pair_truth(plan.entry, plan.root, pair)
+        errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
+        degrees = None
+        if reference is not None:
+            s, t = row["shape2"], row["shape1"]
+            degrees = map_sync.pose_degrees(cands, verts[s], verts[t], reference[s] @ reference[t].T)
+        new_row, new_arrays = map_sync.settled_row(row, arrays[pair.id], cands, shapes[row["shape1"]],
+                                                   shapes[row["shape2"]], errors, "sym1" in truth, len(shapes),
+                                                   time.perf_counter() - t1, degrees, rule)
+        new_row["info"]["map_sync"].update(commit=plan.commit, legs_key=legs_key)
+        store.write_pair(plan.rdir, new_row, new_arrays)
+    return len(pairs)
 
 
 def collection_poses(mode: str | None, records: dict, sync: dict) -> dict:

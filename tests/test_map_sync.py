@@ -218,6 +218,18 @@ def test_a_pose_run_records_each_candidates_distance_to_the_collection(tmp_path)
         assert set(deg) == set(dist) and len(deg) == 5
         allowed = [n for n in dist if deg[n] <= min(deg.values()) + POSE_TOL_DEG]
         assert rec["kept"] in allowed and dist[rec["kept"]] == min(dist[n] for n in allowed)
+    # two workers, each settling its chunk of pairs, store the same rows and maps
+    from eval.store import load_arrays
+
+    two = plan_run("synthetic", "nn-xyz", sets={"map_sync": "pose"}, out=tmp_path / "two")
+    execute(two, progress=False, jobs=2)
+    side = {r["pair_id"]: r for r in read_run(two.rdir).ok}
+    assert json.loads((two.rdir / "map_sync.json").read_text())["kept"] == stored["kept"]
+    for r in rows:
+        rec, other = r["info"]["map_sync"], side[r["pair_id"]]["info"]["map_sync"]
+        assert other["kept"] == rec["kept"] and other["distortion"] == rec["distortion"]
+        assert side[r["pair_id"]]["mean_error_x100"] == r["mean_error_x100"]
+        assert np.array_equal(load_arrays(two.rdir, r["pair_id"])["p2p_21"], load_arrays(plan.rdir, r["pair_id"])["p2p_21"])
 
 
 def test_a_pose_run_stores_how_far_the_maps_place_each_shape_from_the_pairwise_runs_pose_sync(tmp_path):
