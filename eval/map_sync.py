@@ -88,6 +88,12 @@ def leg(maps: dict, verts: dict, a: str, b: str, memo: dict | None = None) -> np
     return memo[(a, b)]
 
 
+def both_ways(maps: dict, verts: dict) -> dict:
+    """`maps` with each leg the run holds one way only also inverted (leg): every leg a pair's candidates
+    can use, computed once for all of the step's pairs."""
+    return {**maps, **{(b, a): inverse_map(m, verts[b]) for (a, b), m in maps.items() if (b, a) not in maps}}
+
+
 def stored_legs(own, load_shape) -> tuple[dict, dict, dict, dict]:
     """(rows, arrays, maps, shapes) of the pairwise run plan `own` (eval.plan.pairwise_plan): its finished
     rows and their arrays by pair, every stored map as {(source, target): index array}, and the run's

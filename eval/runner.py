@@ -128,17 +128,19 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
                              f"a shape of the pairwise run's pose synchronisation (align=auto, pose_sync=on); "
                              f"{'the file is missing' if not offered else 'it lacks ' + ', '.join(missing[:5])}")
         reference = {n: np.asarray(A, float) for n, A in offered.items()}
-    # pairs settle independently: chunks of them run side by side (each with its own inverted legs),
-    # small enough that the bar moves and the legs are shipped to a worker only a few times
+    # pairs settle independently: chunks of them run side by side, small enough that the bar moves and
+    # large enough that the legs (each inverted once, here) are shipped to a worker only a few times
     n_jobs = max(1, min(options.jobs, len(todo))) if options.backend == "local" else 1
     size = max(1, min(MAP_SYNC_CHUNK, -(-len(todo) // n_jobs)))
     chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+    legs_both = map_sync.both_ways(maps, verts) if todo else {}
     task = delayed(settle_pairs)
     with tqdm(total=len(todo), desc=f"{plan.entry['name']}: map synchronisation", unit="pair",
               disable=not options.progress, file=sys.stderr, dynamic_ncols=True) as bar:
         for done in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-                task(plan, chunk, {p.id: rows[p.id] for p in chunk}, {p.id: arrays[p.id] for p in chunk}, maps, shapes,
-                     reference, rule, legs_key) for chunk in chunks):
+                task(plan, chunk, {p.id: rows[p.id] for p in chunk}, {p.id: arrays[p.id] for p in chunk},
+                     legs_both, shapes, reference, rule, legs_key)
+                for chunk in chunks):
             bar.update(done)
     records = {r["pair_id"]: r["info"]["map_sync"] for r in store.read_run(plan.rdir, plan.spec).ok}
     moved = {pid: rec["kept"] for pid, rec in sorted(records.items()) if rec["kept"] != map_sync.OWN}
@@ -170,20 +172,19 @@ def settle_map_sync(plan: RunPlan, own: RunPlan, options: RunOptions) -> dict:
 MAP_SYNC_CHUNK = 8  # pairs a map-synchronisation task settles
 
 
-def settle_pairs(plan: RunPlan, pairs: list, rows: dict, arrays: dict, maps: dict, shapes: dict,
+def settle_pairs(plan: RunPlan, pairs: list, rows: dict, arrays: dict, legs: dict, shapes: dict,
                  reference: dict | None, rule: str, legs_key: str) -> int:
-    """settle_map_sync's work on some of its pairs: each pair's candidates, their pose distances to
-    `reference` (under a pose filter), the kept map and its row, written to the plan's folder. Returns
-    how many pairs it settled."""
+    """settle_map_sync's work on some of its pairs: each pair's candidates (from `legs`, every leg both
+    ways: map_sync.both_ways), their pose distances to `reference` (under a pose filter), the kept map
+    and its row, written to the plan's folder. Returns how many pairs it settled."""
     from .evaluate import pair_scorer
 
     verts = {n: s.verts for n, s in shapes.items()}
     key = store.run_key(plan.spec)
-    memo: dict = {}
     for pair in pairs:
         row = {**rows[pair.id], "config": plan.cfg, "config_hash": key}
         t1 = time.perf_counter()
-        cands = map_sync.candidates(maps, verts, row["shape2"], row["shape1"], memo)
+        cands = map_sync.candidates(legs, verts, row["shape2"], row["shape1"])
         truth = ds.pair_truth(plan.entry, plan.root, pair)
         errors = pair_scorer(plan.entry, plan.root, pair, shapes[row["shape1"]], truth, plan.geodesic)
         degrees = None
