@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -251,22 +253,39 @@ def collection_sync(plan: RunPlan, options: RunOptions) -> dict:
     return out
 
 
+COLLECTION_DIR = "pose_collection"  # under the results folder: the ZoomOut runs every run of it shares
+
+
+def collection_home(plan: RunPlan, graph: list) -> Path:
+    """Where the ZoomOut run of `pose_sync_pose=zoomout` lives: in the results folder, under the split
+    and a key of the graph's pairs, so every run there on the same graph (any method or option) reads
+    the same maps instead of running ZoomOut over the split again."""
+    key = content_key(extra="\n".join(sorted(p.id for p in graph)))[:10]
+    return plan.rdir.parents[2] / COLLECTION_DIR / f"{plan.spec['split']}-{key}"
+
+
 def map_collection(plan: RunPlan, graph: list, options: RunOptions) -> dict:
     """`pose_sync_pose=zoomout`: one rotation a shape refitted on the maps that a `zoomout[map_sync=pose]`
     run over the pose synchronisation's graph pairs keeps (map_sync.collection_rotations), and that
-    run's place and agreement. The run is stored inside this run's folder (`pose_collection/`), so it
-    holds the graph's pairs alone and resumes as any run does; its rows are scored as any run's are,
-    and no step reads their errors."""
-    zplan = plan_run(plan.entry["name"], pose_sync.MAP_POSE_METHOD, {"map_sync": "pose"}, out=plan.rdir / "pose_collection",
+    run's place (relative to this run's folder) and agreement. The run is stored under the results
+    folder's `pose_collection/` (collection_home), holds the graph's pairs alone, is not listed among
+    the folder's runs, and resumes as any run does; its rows are scored as any run's are, and no step
+    reads their errors. Where another process is still computing its pairs this stops with a message
+    rather than read a part of the maps."""
+    zplan = plan_run(plan.entry["name"], pose_sync.MAP_POSE_METHOD, {"map_sync": "pose"}, out=collection_home(plan, graph),
                      data_root=plan.root, geodesic=plan.geodesic, split=plan.spec["split"], options=options)
     wanted = {p.id for p in graph}
     zplan.pairs = [p for p in zplan.pairs if p.id in wanted]
     execute(zplan)
+    finished = store.finished_pairs(pairwise_plan(zplan).rdir, retry_failed=False) & wanted
+    if finished != wanted:
+        raise RuntimeError(f"the pose collection's ZoomOut run {zplan.rdir} has {len(finished)} of its {len(wanted)} "
+                           "graph pairs: another process is computing the rest; rerun once it is done")
     rows, _, maps, shapes = map_sync.stored_legs(zplan, lambda n: ds.load_shape(plan.entry, plan.root, n))
     fits = map_sync.map_fits(maps, {n: s.verts for n, s in shapes.items()})
     rotations = map_sync.collection_rotations(fits) if fits else {}
     return {"map_rotations": {k: A.tolist() for k, A in rotations.items()},
-            "map_collection": {"run": str(zplan.rdir.relative_to(plan.rdir)), "pairs": len(rows),
+            "map_collection": {"run": os.path.relpath(zplan.rdir, plan.rdir), "pairs": len(rows),
                                "agreement": map_sync.collection_agreement(fits, rotations) if fits else {}}}
 
 

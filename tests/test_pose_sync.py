@@ -707,12 +707,27 @@ def test_the_shipped_vote_row_is_the_readoff_of_the_shipped_half_turn_contest_ro
     assert len(contested) == 310 and all(r["info"]["align_vote"]["kept"] == r["info"]["align_choice"] for r in contested)
 
 
+def test_a_pose_collection_another_process_has_not_finished_stops_the_run_with_its_folder(tmp_path, monkeypatch):
+    """The shared ZoomOut run of `pose_sync_pose=zoomout` with pairs still being computed elsewhere (here:
+    none of them run) stops the run with a message naming that folder, rather than fit the shapes'
+    rotations on a part of the maps."""
+    from eval import runner
+    from eval.datasets import all_pairs
+
+    plan = runner.plan_run("synthetic", "nn-xyz", {"align": "auto"}, pairs=1, out=tmp_path)
+    graph = all_pairs(plan.entry, plan.root, "test")[0][:3]
+    monkeypatch.setattr(runner, "execute", lambda zplan, **_: None)
+    with pytest.raises(RuntimeError, match=r"pose_collection.*0 of its 3 graph pairs"):
+        runner.map_collection(plan, graph, dataclasses.replace(plan.options, progress=False))
+
+
 def test_under_zoomout_poses_the_shapes_rotations_come_from_a_stored_zoomout_run_over_the_graph(tmp_path):
     """`pose_sync_pose=zoomout`: one rotation a shape refitted on the maps a zoomout[map_sync=pose] run
-    keeps over the graph's pairs. That run is stored inside the run's folder with the graph's pairs
-    alone (not listed as a run of the results folder), and a second call reads it back without fitting
-    again; each pair then takes the candidate `collection` from those rotations. The rule and ZoomOut's
-    configuration are in the run key, and the run is labelled."""
+    keeps over the graph's pairs. That run is stored under the results folder's `pose_collection/` with
+    the graph's pairs alone (not listed as a run of the results folder); a second call, and a run of other
+    options on the same graph, read it back without fitting again; each pair then takes the candidate
+    `collection` from those rotations. The rule and ZoomOut's configuration are in the run key, and the
+    run is labelled."""
     from eval import map_sync, store
     from eval.align import align_source
     from eval.datasets import all_pairs, load_shape
@@ -731,6 +746,7 @@ def test_under_zoomout_poses_the_shapes_rotations_come_from_a_stored_zoomout_run
     three = {"blob_00", "blob_01", "blob_02"}
     graph = [p for p in all_pairs(plan.entry, plan.root, "test")[0] if {p.shape1, p.shape2} <= three]
     options = dataclasses.replace(plan.options, progress=False)
+    plan.rdir.mkdir(parents=True)  # as a run's folder is before its pose synchronisation, which names it from there
     out = map_collection(plan, graph, options)
     zdir = plan.rdir / out["map_collection"]["run"]
     rows = store.load_rows(zdir)
@@ -742,9 +758,17 @@ def test_under_zoomout_poses_the_shapes_rotations_come_from_a_stored_zoomout_run
     expected = map_sync.collection_rotations(map_sync.map_fits(maps, verts))
     assert set(out["map_rotations"]) == three
     assert all(np.allclose(out["map_rotations"][n], expected[n]) for n in three)
+    assert zdir.resolve().is_relative_to((tmp_path / "pose_collection").resolve())
     written = {p.name: p.stat().st_mtime_ns for p in (zdir / "pairs").iterdir()}
     assert map_collection(plan, graph, options) == out
+    other = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_contest": "on"}, pairs=1, out=tmp_path)
+    assert other.rdir != plan.rdir
+    other.rdir.mkdir(parents=True)
+    shared = map_collection(other, graph, options)
+    assert (other.rdir / shared["map_collection"]["run"]).resolve() == zdir.resolve()
+    assert shared["map_rotations"] == out["map_rotations"]
     assert {p.name: p.stat().st_mtime_ns for p in (zdir / "pairs").iterdir()} == written
+    assert map_collection(plan, graph[:2], options)["map_collection"]["pairs"] == 2  # another graph: its own run
 
     v, f, _ = make_shape("blob_00")
     s1, s2 = Shape("a", v, f), Shape("b", v, f)
