@@ -58,7 +58,7 @@ CONTEST_PICKS = ("orientation", "distortion", "objective")
 # The options that choose the pose a fit starts from and nothing else: two fits from one pose that differ
 # only in these are the same fit (`run --reuse` reads one for the other).
 POSE_OPTIONS = ("align", "align_prior", "pose_contest", "contest_pick", "pose_sync", "pose_sync_trust",
-                "pose_sync_contest", "pose_sync_pose")
+                "pose_sync_contest", "pose_sync_pose", "pose_map_orientation")
 # `vote` settles the half-turn contests of a whole run (eval.pose_sync.voted_picks) once its pairs have
 # finished; each pair keeps its orientation pick until then, and stores every hypothesis's map.
 VOTE_PICK = "vote"

@@ -147,7 +147,7 @@ def parse_value(text: str):
 
 # Options the harness reads beside a matcher's own `align` (eval.align): accepted for any such matcher.
 HARNESS_ALIGN_OPTIONS = ("align_prior", "pose_contest", "contest_pick", "pose_sync", "pose_sync_trust", "pose_sync_contest",
-                         "pose_sync_pose")
+                         "pose_sync_pose", "pose_map_orientation")
 # Options of the run that every method takes and no matcher sees: what the harness does with the maps
 # once a run's pairs are done (eval.map_sync).
 HARNESS_RUN_OPTIONS = ("map_sync",)

@@ -16,7 +16,7 @@ from .align import (ALIGN_RULES, ALIGN_WKS, CONTEST_PICK_BEFORE, CONTEST_PICK_MO
                     VOTE_PICK, WKS_MODES, contests_possible, resolve_prior)
 from .matchers import plugin_entries, resolve_config
 from .map_sync import DEFAULT_MAP_SYNC, MAP_SYNC_RULES, check_map_sync
-from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, MAP_POSE_METHOD, MAP_POSE_RULE, MAP_SYNC_POSE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, MAP_POSE_SYNC_CONTEST,
+from .pose_sync import (CANONICAL_MODES, CANONICAL_RULE, DEFAULT_MAP_POSE_ORIENTATION, MAP_POSE_METHOD, MAP_POSE_ORIENTATION_BEFORE, MAP_POSE_RULE, MAP_SYNC_POSE, DEFAULT_POSE_SYNC, DEFAULT_SYNC_CONTEST, DEFAULT_SYNC_POSE, DEFAULT_SYNC_TRUST, MAP_POSE_SYNC_CONTEST,
                         NO_PRIOR_SYNC_POSE, NO_PRIOR_SYNC_TRUST, POSE_SYNC_BEFORE, POSE_SYNC_MODES, SHARED_AXES_SYNC_POSE, SYNC_CONTEST_BEFORE,
                         SYNC_CONTEST_MODES, SYNC_POSE_BEFORE, SYNC_POSE_MODES, SYNC_TRUST_BEFORE, VOTE_RULE, check_trust, sync_rule)
 from .provenance import this_commit
@@ -25,10 +25,10 @@ from .provenance import this_commit
 # stored before each option ran with (for their labels). Which options apply depends on the others.
 AUTO_DEFAULTS = {"pose_contest": DEFAULT_POSE_CONTEST, "pose_sync": DEFAULT_POSE_SYNC, "pose_sync_trust": NO_PRIOR_SYNC_TRUST,
                  "pose_sync_contest": DEFAULT_SYNC_CONTEST, "pose_sync_pose": DEFAULT_SYNC_POSE,
-                 "contest_pick": DEFAULT_CONTEST_PICK}
+                 "pose_map_orientation": DEFAULT_MAP_POSE_ORIENTATION, "contest_pick": DEFAULT_CONTEST_PICK}
 AUTO_BEFORE = {"pose_contest": DEFAULT_POSE_CONTEST, "pose_sync": POSE_SYNC_BEFORE, "pose_sync_trust": SYNC_TRUST_BEFORE,
                "pose_sync_contest": SYNC_CONTEST_BEFORE, "pose_sync_pose": SYNC_POSE_BEFORE,
-               "contest_pick": CONTEST_PICK_BEFORE}
+               "pose_map_orientation": MAP_POSE_ORIENTATION_BEFORE, "contest_pick": CONTEST_PICK_BEFORE}
 
 
 @dataclass(frozen=True)
@@ -101,6 +101,8 @@ def plan_run(dataset: str, method: str, sets: dict | None = None, pairs: int | N
                              f"choose from {', '.join(SYNC_CONTEST_MODES)}")
         if cfg.get("pose_sync_pose", DEFAULT_SYNC_POSE) not in SYNC_POSE_MODES:
             raise ValueError(f"unknown pose_sync_pose {cfg['pose_sync_pose']!r}; choose from {', '.join(SYNC_POSE_MODES)}")
+        if "pose_map_orientation" in cfg:
+            check_map_orientation(cfg)
         if cfg.get("contest_pick", DEFAULT_CONTEST_PICK) not in CONTEST_PICK_MODES:
             raise ValueError(f"unknown contest_pick {cfg['contest_pick']!r}; choose from {', '.join(CONTEST_PICK_MODES)}")
         if cfg.get("contest_pick") == VOTE_PICK:
@@ -166,6 +168,20 @@ def protocol_sync_pose(entry: dict, cfg: dict, sync_default: str) -> str | None:
     return None
 
 
+def check_map_orientation(cfg: dict) -> None:
+    """`pose_map_orientation`: a share in [0, 1], for the ZoomOut maps' pose only; 0 (every map, as runs
+    did before the option) leaves the configuration, so its run key stays theirs."""
+    value = cfg["pose_map_orientation"]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"pose_map_orientation must be a number from 0 to 1 (an orientation check), not {value!r}")
+    if cfg.get("pose_sync") != "on" or cfg.get("pose_sync_pose") != MAP_SYNC_POSE:
+        raise ValueError("pose_map_orientation chooses the maps of the ZoomOut maps' pose (pose_sync=on, "
+                         f"pose_sync_pose={MAP_SYNC_POSE}); this run has pose_sync={cfg.get('pose_sync')}, "
+                         f"pose_sync_pose={cfg.get('pose_sync_pose')}")
+    if value == MAP_POSE_ORIENTATION_BEFORE:
+        cfg.pop("pose_map_orientation")
+
+
 def check_vote(cfg: dict) -> None:
     """`contest_pick=vote` settles half-turn contests against the collection's pose: without them it
     would silently be the orientation pick."""
@@ -189,6 +205,8 @@ def auto_options(cfg: dict, fill: dict) -> list[str]:
         # without a prior the default is still what runs did before the option: it joins a key only where set
         if prior != "none" or "pose_sync_pose" in cfg:
             keys.append("pose_sync_pose")
+        if cfg.get("pose_sync_pose", fill_value("pose_sync_pose", cfg, fill)) == MAP_SYNC_POSE:
+            keys.append("pose_map_orientation")
     sync_contest = cfg.get("pose_sync_contest", fill_value("pose_sync_contest", cfg, fill) if sync == "on" else None)
     if contests_possible(prior, cfg.get("pose_contest", fill["pose_contest"])) or sync_contest == "on":
         keys.append("contest_pick")

@@ -57,6 +57,12 @@ SYNC_POSE_KEYS = {"fitted": "fitted_rotations", "canonical": "canonical_rotation
 # cliques s94, FAUST_r s95); `fitted` (contested by default) before it
 DEFAULT_SYNC_POSE = MAP_SYNC_POSE
 MAP_POSE_SYNC_CONTEST = "off"  # the default contest under the ZoomOut maps' pose
+# Under the ZoomOut maps' pose, only maps whose orientation check (eval.diagnostics, stored in their rows)
+# is at least this much are fitted: below it a quarter of the map's area or more faces the wrong side, a map
+# mirrored on part of the body (a leg swap) whose rigid fit turns the shape (docs/experiments.md s97).
+# 0 fits every map, as runs did before the option.
+DEFAULT_MAP_POSE_ORIENTATION = 0.75
+MAP_POSE_ORIENTATION_BEFORE = 0
 NO_PRIOR_SYNC_POSE = "candidate"  # arbitrary poses: `fitted` no better on SMAL_r training pairs
 # arbitrary poses of shapes whose principal axes correspond (a protocol's `shared_principal_axes`, SMAL_r):
 # measured on SMAL_r's 100 distinct training pairs, 14.84 against `candidate`'s 16.39

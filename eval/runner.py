@@ -266,8 +266,9 @@ def collection_home(plan: RunPlan, graph: list) -> Path:
 
 def map_collection(plan: RunPlan, graph: list, options: RunOptions) -> dict:
     """`pose_sync_pose=zoomout`: one rotation a shape refitted on the maps that a `zoomout[map_sync=pose]`
-    run over the pose synchronisation's graph pairs keeps (map_sync.collection_rotations), and that
-    run's place (relative to this run's folder) and agreement. The run is stored under the results
+    run over the pose synchronisation's graph pairs keeps (map_sync.collection_rotations), those whose
+    orientation check falls below `pose_map_orientation` left out, and that run's place (relative to this
+    run's folder), the maps fitted and their agreement. The run is stored under the results
     folder's `pose_collection/` (collection_home), holds the graph's pairs alone, is not listed among
     the folder's runs, and resumes as any run does; its rows are scored as any run's are, and no step
     reads their errors. Where another process is still computing its pairs this stops with a message
@@ -282,10 +283,14 @@ def map_collection(plan: RunPlan, graph: list, options: RunOptions) -> dict:
         raise RuntimeError(f"the pose collection's ZoomOut run {zplan.rdir} has {len(finished)} of its {len(wanted)} "
                            "graph pairs: another process is computing the rest; rerun once it is done")
     rows, _, maps, shapes = map_sync.stored_legs(zplan, lambda n: ds.load_shape(plan.entry, plan.root, n))
+    least = float(plan.cfg.get("pose_map_orientation", pose_sync.MAP_POSE_ORIENTATION_BEFORE))
+    facing = {(r["shape2"], r["shape1"]) for r in rows.values() if r["diagnostics"]["orientation"] >= least}
+    maps = {key: m for key, m in maps.items() if key in facing}
     fits = map_sync.map_fits(maps, {n: s.verts for n, s in shapes.items()})
     rotations = map_sync.collection_rotations(fits) if fits else {}
     return {"map_rotations": {k: A.tolist() for k, A in rotations.items()},
-            "map_collection": {"run": os.path.relpath(zplan.rdir, plan.rdir), "pairs": len(rows),
+            "map_collection": {"run": os.path.relpath(zplan.rdir, plan.rdir), "pairs": len(rows), "fitted": len(maps),
+                               "least_orientation": least,
                                "agreement": map_sync.collection_agreement(fits, rotations) if fits else {}}}
 
 

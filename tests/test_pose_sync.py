@@ -169,7 +169,7 @@ def test_runs_from_before_the_option_are_labelled_as_run_without_it(tmp_path):
     spec = plan_run("synthetic", "snk", out=tmp_path).spec
     assert run_label(spec) == "snk"
     before = {**spec, "config": {k: v for k, v in spec["config"].items()
-                                 if k not in ("pose_sync", "pose_sync_contest", "pose_sync_pose")}}
+                                 if k not in ("pose_sync", "pose_sync_contest", "pose_sync_pose", "pose_map_orientation")}}
     assert run_label(before) == "snk[pose_sync=off]"
     support = plan_run("synthetic", "snk", {"pose_sync_trust": "support"}, out=tmp_path).spec
     assert run_label(support) == "snk[pose_sync_trust=support]" and support["pose_sync_rule"] != spec["pose_sync_rule"]
@@ -705,6 +705,63 @@ def test_the_shipped_vote_row_is_the_readoff_of_the_shipped_half_turn_contest_ro
     assert readoff["half-turn vote"]["mean"] < readoff["orientation"]["mean"] - 3  # 11.61 against 16.13
     contested = [r for r in vote.ok if r["info"].get("align_contest_errors_x100")]
     assert len(contested) == 310 and all(r["info"]["align_vote"]["kept"] == r["info"]["align_choice"] for r in contested)
+
+
+def test_the_zoomout_pose_fits_only_maps_facing_the_right_side_and_zero_gives_the_former_run(tmp_path):
+    """`pose_map_orientation` (default 0.75 under the ZoomOut maps' pose): the collection's rotations are
+    fitted on the ZoomOut maps whose stored orientation check reaches it. A map mirrored on the whole
+    shape (orientation near 0) is left out of the fits, and the rotations are those the direct maps give;
+    0 fits every map and gives the run key of runs from before the option, which are
+    labelled so; the option is checked."""
+    from eval import map_sync, store
+    from eval.datasets import all_pairs, load_shape
+    from eval.pose_sync import angle_between
+    from eval.runner import map_collection, plan_run
+    from reports.tables import run_label
+
+    plan = plan_run("synthetic", "nn-xyz", {"align": "auto"}, pairs=1, out=tmp_path)
+    assert plan.cfg["pose_map_orientation"] == 0.75
+    zero = plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_map_orientation": 0}, pairs=1, out=tmp_path)
+    assert "pose_map_orientation" not in zero.cfg and zero.rdir != plan.rdir
+    before = {**plan.spec, "config": {k: v for k, v in plan.spec["config"].items() if k != "pose_map_orientation"}}
+    assert store.run_dir(tmp_path, before) == zero.rdir
+    assert run_label(zero.spec) == "nn-xyz[align=auto,pose_map_orientation=0]" and run_label(plan.spec) == "nn-xyz[align=auto]"
+    for bad in (1.5, -0.1, "high", True):
+        with pytest.raises(ValueError, match="pose_map_orientation"):
+            plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_map_orientation": bad}, out=tmp_path)
+    with pytest.raises(ValueError, match="pose_map_orientation"):
+        plan_run("synthetic", "nn-xyz", {"align": "auto", "pose_sync_pose": "fitted", "pose_map_orientation": 0.5}, out=tmp_path)
+
+    shapes = ["blob_00", "blob_01", "blob_02", "blob_03"]
+    graph = [p for p in all_pairs(plan.entry, plan.root, "test")[0] if {p.shape1, p.shape2} <= set(shapes)]
+    options = dataclasses.replace(plan.options, progress=False)
+    for p in (plan, zero):
+        p.rdir.mkdir(parents=True)
+    good = map_collection(plan, graph, options)
+    zdir = plan.rdir / good["map_collection"]["run"]
+    rows = {r["pair_id"]: r for r in store.load_rows(zdir)}
+    assert min(r["diagnostics"]["orientation"] for r in rows.values()) > 0.75  # the synthetic maps are direct
+    pid, row = sorted(rows.items())[0]  # one map mirrored through the source's x = 0 plane, as a leg swap is in part
+    s1, s2 = load_shape(plan.entry, plan.root, row["shape1"]), load_shape(plan.entry, plan.root, row["shape2"])
+    arrays = store.load_arrays(zdir, pid)
+    from scipy.spatial import cKDTree
+    mirror = cKDTree(s2.verts * [-1.0, 1.0, 1.0]).query(s2.verts)[1]
+    arrays["p2p_21"] = np.asarray(arrays["p2p_21"])[mirror]
+    from eval.diagnostics import orientation_score
+    low = orientation_score(arrays["p2p_21"], s1.verts, s1.faces, s2.verts, s2.faces)
+    assert low < 0.5
+    store.write_pair(zdir, {**row, "diagnostics": {**row["diagnostics"], "orientation": low}}, arrays)
+    kept = map_collection(plan, graph, options)
+    every = map_collection(zero, graph, options)
+    assert kept["map_collection"]["fitted"] == len(graph) - 1 and every["map_collection"]["fitted"] == len(graph)
+    assert kept["map_collection"]["least_orientation"] == 0.75 and every["map_collection"]["least_orientation"] == 0.0
+    verts = {n: load_shape(plan.entry, plan.root, n).verts for n in shapes}
+    maps = {(r["shape2"], r["shape1"]): store.load_arrays(zdir, q)["p2p_21"] for q, r in rows.items()}
+    mirrored = (row["shape2"], row["shape1"])
+    rel = lambda rot, a, b: np.asarray(rot[a]) @ np.asarray(rot[b]).T  # noqa: E731
+    for out, used in ((kept, {k: m for k, m in maps.items() if k != mirrored}), (every, maps)):
+        expected = map_sync.collection_rotations(map_sync.map_fits(used, verts))
+        assert max(angle_between(rel(out["map_rotations"], a, b), rel(expected, a, b)) for a, b in maps) < 1e-3  # degrees
 
 
 def test_a_pose_collection_another_process_has_not_finished_stops_the_run_with_its_folder(tmp_path, monkeypatch):
