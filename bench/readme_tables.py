@@ -34,6 +34,7 @@ truth) used the ground truth for the pose.
     snk-bench run -d D -m snk --jobs 2 --results RESULTS --set align=oracle   # every test pair, D = faust, scape, smal, shrec19
     snk-bench run -d D -m snk --jobs 2 --results RESULTS                      # zero-shot, every test pair, D = faust, scape, smal, shrec19
     snk-bench run -d D -m snk --set pose_sync_pose=fitted --jobs 2 --results RESULTS   # D = faust, scape: their default before the ZoomOut pose
+    snk-bench run -d D -m snk --set pose_map_orientation=0 --jobs 2 --results RESULTS   # D = faust, scape: the ZoomOut pose fitted on every map
     snk-bench run -d D -m snk --pairs 20 --jobs 2 --results RESULTS [--set align=oracle]
     snk-bench run -d D -m snk --pairs 20 --jobs 2 --results RESULTS [--set align=oracle] \\
         --set restarts=3 --set restart_pick=distortion --set restart_above=0.05   # the restarts rows
