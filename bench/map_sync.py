@@ -60,7 +60,7 @@ def main() -> None:
     from eval import datasets as ds
     from eval.cli import parse_sets
     from eval.evaluate import pair_scorer
-    from eval.map_sync import OWN, candidates, stored_legs
+    from eval.map_sync import OWN, both_ways, candidates, stored_legs
     from eval.plan import pairwise_plan
     from eval.runner import execute, plan_run
     from eval.store import read_run
@@ -108,14 +108,15 @@ def main() -> None:
     if not rows:
         raise SystemExit(f"{plan.rdir}: no synchronised rows; run snk-bench run ... --set map_sync={args.mode} first")
     _, _, maps, shapes = stored_legs(own, lambda n: ds.load_shape(plan.entry, plan.root, n))
-    verts, memo = {n: s.verts for n, s in shapes.items()}, {}
+    verts = {n: s.verts for n, s in shapes.items()}
+    legs = both_ways(maps, verts)  # every leg inverted once, as the step does
     by_id = {p.id: p for p in ds.all_pairs(plan.entry, plan.root, args.split)[0]}
     own_err, kept_err, best_err = [], [], []
     for pid, r in sorted(rows.items()):
         pair = by_id[pid]
         errors = pair_scorer(plan.entry, plan.root, pair, shapes[r["shape1"]], ds.pair_truth(plan.entry, plan.root, pair),
                              plan.geodesic)
-        cands = candidates(maps, verts, r["shape2"], r["shape1"], memo)
+        cands = candidates(legs, verts, r["shape2"], r["shape1"])
         own_err.append(r["info"]["map_sync"]["own"]["mean_error_x100"])
         kept_err.append(r["mean_error_x100"])
         best_err.append(min(100 * errors(m).mean() for m in cands.values()))

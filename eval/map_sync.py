@@ -75,17 +75,15 @@ def inverse_map(m_ba: np.ndarray, verts_a: np.ndarray) -> np.ndarray:
     return cKDTree(verts_a[m_ba]).query(verts_a)[1].astype(np.int64)
 
 
-def leg(maps: dict, verts: dict, a: str, b: str, memo: dict | None = None) -> np.ndarray | None:
+def leg(maps: dict, verts: dict, a: str, b: str) -> np.ndarray | None:
     """The map a -> b (for each vertex of a, its image in b) from `maps` {(a, b): index array}, stored
-    or inverted from b -> a (kept in `memo`); None where the run holds neither."""
+    or inverted from b -> a; None where the run holds neither. Callers composing many pairs pass
+    `both_ways(maps, verts)`, so that each leg is inverted once."""
     if (a, b) in maps:
         return maps[(a, b)]
     if (b, a) not in maps:
         return None
-    memo = {} if memo is None else memo
-    if (a, b) not in memo:
-        memo[(a, b)] = inverse_map(maps[(b, a)], verts[a])
-    return memo[(a, b)]
+    return inverse_map(maps[(b, a)], verts[a])
 
 
 def both_ways(maps: dict, verts: dict) -> dict:
@@ -107,12 +105,12 @@ def stored_legs(own, load_shape) -> tuple[dict, dict, dict, dict]:
     return rows, arrays, maps, shapes
 
 
-def candidates(maps: dict, verts: dict, source: str, target: str, memo: dict | None = None) -> dict:
+def candidates(maps: dict, verts: dict, source: str, target: str) -> dict:
     """{OWN: the pair's own map, h: the composition source -> h -> target for every other shape h with
     both legs}: index arrays over the source's vertices into the target."""
     out = {OWN: maps[(source, target)]}
     for h in sorted({s for key in maps for s in key} - {source, target}):
-        first, second = leg(maps, verts, source, h, memo), leg(maps, verts, h, target, memo)
+        first, second = leg(maps, verts, source, h), leg(maps, verts, h, target)
         if first is not None and second is not None:
             out[h] = second[first]
     return out

@@ -285,8 +285,8 @@ def map_collection(plan: RunPlan, graph: list, options: RunOptions) -> dict:
     rows, _, maps, shapes = map_sync.stored_legs(zplan, lambda n: ds.load_shape(plan.entry, plan.root, n))
     least = float(plan.cfg.get("pose_map_orientation", pose_sync.MAP_POSE_ORIENTATION_BEFORE))
     checks = {(r["shape2"], r["shape1"]): (r.get("diagnostics") or {}).get("orientation") for r in rows.values()}
-    facing = {key for key, o in checks.items() if least <= 0 or (o is not None and o >= least)}  # NaN: left out
-    maps = {key: m for key, m in maps.items() if key in facing}
+    maps = {key: m for key, m in maps.items()
+            if least <= 0 or (checks[key] is not None and checks[key] >= least)}  # a NaN check: left out
     fits = map_sync.map_fits(maps, {n: s.verts for n, s in shapes.items()})
     rotations = map_sync.collection_rotations(fits) if fits else {}
     return {"map_rotations": {k: A.tolist() for k, A in rotations.items()},
